@@ -1,0 +1,24 @@
+"""Topic names and message types shared by every node, the recorder and the analysis (no rclpy).
+
+Sim time: one second of ``/clock`` is one unit of the study's dimensionless time
+(1 / omega_n of the mesh); one forcing period at primary resonance is about 9.2 s of sim time.
+"""
+STATE = '/gear/state'                          # sensor_msgs/JointState: x, x', u applied
+TRANSMISSION_ERROR = '/gear/transmission_error'  # std_msgs/Float64: x alone
+FEEDBACK_FORCE = '/gear/feedback_force'        # sensor_msgs/JointState: effort[0] = u at stamp
+DIAGNOSTICS = '/diagnostics'                   # diagnostic_msgs/DiagnosticArray, ~1 Hz
+CLOCK = '/clock'                               # rosgraph_msgs/Clock
+PARAMETER_EVENTS = '/parameter_events'         # rcl_interfaces/ParameterEvent
+JOINT_NAME = 'gear_mesh'
+
+TYPES = {
+    STATE: 'sensor_msgs/msg/JointState',
+    TRANSMISSION_ERROR: 'std_msgs/msg/Float64',
+    FEEDBACK_FORCE: 'sensor_msgs/msg/JointState',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
+}
+
+# What the recorder takes by default.
+RECORDED = [STATE, TRANSMISSION_ERROR, FEEDBACK_FORCE, DIAGNOSTICS, CLOCK, PARAMETER_EVENTS]

@@ -1,4 +1,5 @@
-"""Give a pip install the layout that `ros2 run` and the ament index expect.
+"""
+Give a pip install the layout that `ros2 run` and the ament index expect.
 
 colcon honours ``setup.cfg`` and puts every executable in ``<prefix>/lib/gear_ros``; pip does
 not, and an editable pip install also drops ``data_files``. This fills both gaps in

@@ -1,4 +1,5 @@
-"""Network-safe environment for every ROS process gear_ros starts (no rclpy import here).
+"""
+Network-safe environment for every ROS process gear_ros starts (no rclpy import here).
 
 DDS must never multicast on an external interface: discovery is kept on this host
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the user set it, and each launcher that

@@ -1,4 +1,5 @@
-"""Topic names and message types shared by every node, the recorder and the analysis (no rclpy).
+"""
+Topic names and message types shared by every node, the recorder and the analysis (no rclpy).
 
 Sim time: one second of ``/clock`` is one unit of the study's dimensionless time
 (1 / omega_n of the mesh); one forcing period at primary resonance is about 9.2 s of sim time.

@@ -1,4 +1,5 @@
-"""The ``gear-ros`` command: one module per verb in this package, found automatically.
+"""
+The ``gear-ros`` command: one module per verb in this package, found automatically.
 
 A verb module defines ``NAME`` (the verb), ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int``. Bad arguments or values raise :class:`UsageError`, printed as one line
@@ -6,6 +7,7 @@ A verb module defines ``NAME`` (the verb), ``HELP`` (one line), ``add_arguments(
 """
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -34,16 +36,35 @@ def build_parser():
     return parser
 
 
+# Options whose values may start with '-' (``--sigma -0.3:0.3:41``, ``--set g2=-0.2`` is fine).
+NEGATIVE_VALUE_OPTIONS = ('--sigma',)
+
+
+def _join_negative_values(argv):
+    out = []
+    it = iter(argv)
+    for token in it:
+        if token in NEGATIVE_VALUE_OPTIONS:
+            value = next(it, None)
+            out.append(token if value is None else f'{token}={value}')
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv=None):
     """Parse ``argv`` and run the verb; return the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return int(args._run(args) or 0)
     except UsageError as exc:
         args._parser.exit(2, f'{args._parser.prog}: error: {exc}\n')
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:                  # `gear-ros ... | head`: not an error
+        sys.stdout = open(os.devnull, 'w')
+        return 0
 
 
 if __name__ == '__main__':

@@ -1,4 +1,5 @@
-"""Fixed-step RK4 for the gear delay differential equation (numba-compiled).
+"""
+Fixed-step RK4 for the gear delay differential equation (numba-compiled).
 
 Equation (``PlantParams``), with ``c = cos(w t + phi)``::
 
@@ -20,11 +21,10 @@ Time is ``k * dt`` (never accumulated), so runs are reproducible step for step.
 from dataclasses import dataclass
 import math
 
-from numba import njit
-import numpy as np
-
 from gear_ros.core.history import buf_push, buf_set_accel, capacity_for, grid_v, grid_x
 from gear_ros.core.params import NO_CONTROL, validate_controller, validate_plant
+from numba import njit
+import numpy as np
 
 CONTINUOUS, SAMPLED, EXTERNAL = 0, 1, 2
 MODES = {'continuous': CONTINUOUS, 'sampled': SAMPLED}
@@ -41,8 +41,8 @@ SK, SX, SV, SU, SST = range(5)
 def pack(plant, ctrl, phi=0.0):
     """Return the parameter vector the kernels take."""
     P = np.empty(N_P)
-    P[D1], P[D2], P[ETA], P[F0], P[F], P[KF] = (plant.d1, plant.d2, plant.eta, plant.f0,
-                                                 plant.f, plant.kf)
+    P[D1], P[D2], P[ETA] = plant.d1, plant.d2, plant.eta
+    P[F0], P[F], P[KF] = plant.f0, plant.f, plant.kf
     P[OMEGA], P[PHI] = plant.omega, phi
     P[G1], P[G2] = ctrl.g1, ctrl.g2
     P[TAUD], P[TAUV] = ctrl.tau_d(plant), ctrl.tau_v(plant)
@@ -53,7 +53,7 @@ def pack(plant, ctrl, phi=0.0):
 
 @njit(cache=True, inline='always')
 def _accel(P, c, x, v, u):
-    """x'' given the forcing phase term c = cos(w t + phi)."""
+    """Return x'' given the forcing phase term c = cos(w t + phi)."""
     return -P[ETA] * v - (1.0 + P[KF] * c) * (P[D1] * x + P[D2] * x * x * x) + P[F0] + P[F] * c + u
 
 
@@ -69,7 +69,8 @@ def _feedback(P, xd, vd):
 
 @njit(cache=True, inline='always')
 def _delayed(P, bx, bv, ba, meta, c, x, v):
-    """Feedback at stage offset ``c`` (in steps, 0 <= c <= 1) of the current step.
+    """
+    Feedback at stage offset ``c`` (in steps, 0 <= c <= 1) of the current step.
 
     The delayed state comes from the history (samples at ``k dt``); a zero delay uses the
     current stage state ``(x, v)``.
@@ -169,7 +170,8 @@ def _run(P, mode, bt, bx, bv, ba, meta, S, n_steps, out_x, out_v, out_u):
 
 @njit(cache=True)
 def _run_to_steady(P, mode, bt, bx, bv, ba, meta, S, min_periods, max_periods, tol, settle):
-    """Integrate whole forcing periods until the per-period amplitude settles.
+    """
+    Integrate whole forcing periods until the per-period amplitude settles.
 
     Returns (amplitude, mean, periods run, converged). Amplitude and mean come from the max and
     min of x over the last ``settle`` periods once ``settle`` consecutive periods agree to ``tol``.
@@ -264,7 +266,7 @@ class DDEResult:
 
     @property
     def success(self):
-        """True when the run reached its end without diverging."""
+        """Return True when the run reached its end without diverging."""
         return self.status == 'finished'
 
 
@@ -280,7 +282,8 @@ def _n_steps(plant, t_end, periods):
 
 def solve(plant, ctrl=NO_CONTROL, t_end=None, periods=None, control='continuous', x0=None,
           v0=0.0):
-    """Integrate from the constant history ``(x0, v0)`` to ``t_end`` (or whole ``periods``).
+    """
+    Integrate from the constant history ``(x0, v0)`` to ``t_end`` (or whole ``periods``).
 
     Returns
     -------
@@ -352,17 +355,17 @@ class DDEStepper:
 
     @property
     def plant(self):
-        """Plant parameters in use."""
+        """Return the plant parameters in use."""
         return self._plant
 
     @property
     def ctrl(self):
-        """Controller parameters in use."""
+        """Return the controller parameters in use."""
         return self._ctrl
 
     @property
     def k(self):
-        """Steps taken."""
+        """Return the number of steps taken."""
         return int(self._S[SK])
 
     @property
@@ -387,5 +390,5 @@ class DDEStepper:
 
     @property
     def status(self):
-        """``'running'`` or ``'diverged'``."""
+        """Return ``'running'`` or ``'diverged'``."""
         return STATUS[int(self._S[SST])]

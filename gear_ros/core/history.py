@@ -1,4 +1,5 @@
-"""Delay line: a fixed-capacity ring of (t, x, x') samples with cubic Hermite lookup.
+"""
+Delay line: a fixed-capacity ring of (t, x, x') samples with cubic Hermite lookup.
 
 The kernels are compiled with numba and shared by the offline integrator (``dde.py``) and the
 controller node, so a closed loop over ROS and the offline ``sampled`` solution evaluate the
@@ -116,13 +117,14 @@ def buf_lookup(bt, bx, bv, ba, meta, tq):
 
 
 def capacity_for(max_delay, dt):
-    """Samples needed to look ``max_delay`` back at step ``dt`` (with stencil margin)."""
+    """Return the capacity to look ``max_delay`` back at step ``dt`` (with stencil margin)."""
     need = int(math.ceil(max_delay / dt)) + 4
     return 1 << (need - 1).bit_length()          # a power of two: slots by bit mask
 
 
 class DelayBuffer:
-    """Ring buffer of (t, x, x') samples with cubic Hermite lookup at ``t - tau``.
+    """
+    Ring buffer of (t, x, x') samples with cubic Hermite lookup at ``t - tau``.
 
     Parameters
     ----------
@@ -162,7 +164,7 @@ class DelayBuffer:
 
     @property
     def capacity(self):
-        """Samples held at most."""
+        """Return the number of samples held at most."""
         return self.t.shape[0]
 
     @property
@@ -188,7 +190,8 @@ def _grid_index(meta, cap, r):
 
 @njit(cache=True, inline='always')
 def grid_x(bx, bv, meta, r, h):
-    """x at ``r <= 0`` steps from the newest sample, for samples spaced exactly ``h``.
+    """
+    Return x at ``r <= 0`` steps from the newest sample, for samples spaced exactly ``h``.
 
     The integrator's fast path: the same Hermite arithmetic as :func:`buf_lookup` without a
     time search (times are ``k h``).
@@ -206,7 +209,7 @@ def grid_x(bx, bv, meta, r, h):
 
 @njit(cache=True, inline='always')
 def grid_v(bv, ba, meta, r, h):
-    """x' at ``r <= 0`` steps from the newest sample (see :func:`grid_x`)."""
+    """Return x' at ``r <= 0`` steps from the newest sample (see :func:`grid_x`)."""
     cap = bv.shape[0]
     j, s = _grid_index(meta, cap, r)
     if j < 0:

@@ -1,4 +1,5 @@
-"""The study's multiple-scales primary-resonance result, and a harmonic-balance check of it.
+"""
+The study's multiple-scales primary-resonance result, and a harmonic-balance check of it.
 
 Both give the steady amplitude ``a`` of primary resonance through
 
@@ -60,7 +61,8 @@ class Response:
 
 
 def coefficients(plant, ctrl, sigma, variant='study'):
-    """Return ``(M, N, F, gamma)``; ``M`` and ``N`` are arrays over ``sigma``.
+    """
+    Return ``(M, N, F, gamma)``; ``M`` and ``N`` are arrays over ``sigma``.
 
     The controller's ``enabled`` switch is honoured (disabled: g1 = g2 = 0); saturation is not
     part of the analysis.
@@ -88,7 +90,8 @@ def coefficients(plant, ctrl, sigma, variant='study'):
 
 
 def roots(M, N, F, gamma):
-    """Positive roots ``a`` of ``a^2 [(M - gamma a^2)^2 + N^2] = F^2``, shape (n, 3), ascending.
+    """
+    Positive roots ``a`` of ``a^2 [(M - gamma a^2)^2 + N^2] = F^2``, shape (n, 3), ascending.
 
     Vectorised through the eigenvalues of the cubic's companion matrices.
     """
@@ -140,7 +143,8 @@ def response(plant, ctrl, sigma, variant='study'):
 
 
 def peak(plant, ctrl, variant='study'):
-    """Return ``(sigma_peak, a_peak)``: the backbone meets ``a = |F| / N`` (``N > 0``).
+    """
+    Return ``(sigma_peak, a_peak)``: the backbone meets ``a = |F| / N`` (``N > 0``).
 
     ``(nan, inf)`` when ``N <= 0``: no damping left in the first harmonic, no bounded peak.
     """
@@ -168,7 +172,8 @@ def peak(plant, ctrl, variant='study'):
 
 
 def critical_gain_check(plant, ctrl):
-    """The study's quick design check ``g1^2 + (w0 g2)^2 < 4 w0^2 mu^2 + 9 d2^2 f0^4``.
+    """
+    Evaluate the study's quick design check ``g1^2 + (w0 g2)^2 < 4 w0^2 mu^2 + 9 d2^2 f0^4``.
 
     Returns ``(lhs, rhs, holds)``.
     """

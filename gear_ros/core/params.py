@@ -1,4 +1,5 @@
-"""Parameters of the gear plant and of the delayed-feedback controller (ROS-free).
+"""
+Parameters of the gear plant and of the delayed-feedback controller (ROS-free).
 
 One frozen dataclass per concern. Every field carries its unit, a description, its valid range
 and whether it may change at run time; the same metadata feeds the ROS parameter descriptors,
@@ -22,7 +23,8 @@ def _p(default, doc, unit=DIMENSIONLESS, bounds=None, read_only=False):
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Mathieu-Duffing gear mesh with cubic backlash, study baseline values.
+    """
+    Mathieu-Duffing gear mesh with cubic backlash, study baseline values.
 
     Notes
     -----
@@ -55,17 +57,17 @@ class PlantParams:
 
     @property
     def omega(self):
-        """Forcing (and mesh stiffness) frequency ``sqrt(d1) + sigma``."""
+        """Return the forcing (and mesh stiffness) frequency ``sqrt(d1) + sigma``."""
         return self.omega0 + self.sigma
 
     @property
     def forcing_period(self):
-        """Forcing period ``2 pi / omega``."""
+        """Return the forcing period ``2 pi / omega``."""
         return 2.0 * math.pi / self.omega
 
     @property
     def static_x(self):
-        """Static equilibrium ``x_s`` with ``g(x_s) = f0`` (the real root)."""
+        """Return the static equilibrium ``x_s`` with ``g(x_s) = f0`` (the real root)."""
         return static_equilibrium(self.d1, self.d2, self.f0)
 
 

@@ -4,10 +4,9 @@ import os
 from pathlib import Path
 import sys
 
-import yaml
-
 from gear_ros.core.params import (ControllerParams, PlantParams, validate_controller,
                                   validate_plant)
+import yaml
 
 SCENARIOS = ('baseline', 'none', 'optimal', 'poor', 'automotive', 'industrial', 'aerospace')
 # Node-level parameters a params file may also hold (timing, not model).
@@ -15,7 +14,7 @@ NODE_KEYS = {'mode', 'rate_hz', 'command_timeout', 'publish_clock', 'lookahead',
 
 
 def config_dir():
-    """The scenario directory: the source tree's ``config/`` or an install's share dir."""
+    """Return the scenario directory: the source tree's ``config/`` or an install's share."""
     candidates = [Path(__file__).resolve().parents[2] / 'config']
     prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) + [sys.prefix]
     candidates += [Path(p) / 'share' / 'gear_ros' / 'config' for p in prefixes if p]

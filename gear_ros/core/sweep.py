@@ -1,4 +1,5 @@
-"""Steady-state amplitude: of a trajectory, of many parameter sets, and along frequency sweeps.
+"""
+Steady-state amplitude: of a trajectory, of many parameter sets, and along frequency sweeps.
 
 "Amplitude" is the half peak-to-peak of x about its mean over whole forcing periods in steady
 state (the mean is offset by the static load). Steady state is detected, not assumed: whole
@@ -7,19 +8,19 @@ periods are integrated until ``settle`` consecutive per-period amplitudes agree 
 from dataclasses import dataclass
 import math
 
-from numba import njit, prange
-import numpy as np
-
-from gear_ros.core.dde import (_check, _History, _run_to_steady, MODES, N_P, OMEGA, pack, PHI,
+from gear_ros.core.dde import (_check, _History, _run_to_steady, MODES, N_P, OMEGA, pack,
                                RUNNING, SK, SST)
 from gear_ros.core.history import buf_push, capacity_for
 from gear_ros.core.params import NO_CONTROL, with_updates
+from numba import njit, prange
+import numpy as np
 
-DEFAULTS = dict(min_periods=20, max_periods=600, tol=1e-5, settle=4)
+DEFAULTS = {'min_periods': 20, 'max_periods': 600, 'tol': 1e-5, 'settle': 4}
 
 
 def steady_amplitude(t, x, period, periods=None):
-    """Return ``(amplitude, mean)`` of ``x`` over the last whole ``periods`` of ``period``.
+    """
+    Return ``(amplitude, mean)`` of ``x`` over the last whole ``periods`` of ``period``.
 
     ``periods=None`` takes every whole period in the record.
     """
@@ -51,7 +52,8 @@ class SweepResult:
 
 def frequency_sweep(plant, ctrl=NO_CONTROL, sigma=(), direction='up', control='continuous',
                     **settings):
-    """Sweep the detuning, each point continuing from the previous end state.
+    """
+    Sweep the detuning, each point continuing from the previous end state.
 
     The forcing phase stays continuous across points (``cos(w t + phi)``, ``phi`` carried),
     and the whole history is carried, so a branch is followed until it ends (jumps show).
@@ -105,7 +107,8 @@ def _steady_batch(Pm, mode, cap, x0s, min_periods, max_periods, tol, settle, out
 
 
 def steady_batch(cases, control='continuous', **settings):
-    """Steady amplitude for many ``(plant, ctrl)`` pairs in one compiled, parallel call.
+    """
+    Steady amplitude for many ``(plant, ctrl)`` pairs in one compiled, parallel call.
 
     Each case starts from its static equilibrium. Returns a structured dict of arrays:
     ``amplitude``, ``mean``, ``periods``, ``converged``, ``diverged``.
@@ -127,4 +130,4 @@ def steady_batch(cases, control='continuous', **settings):
             'diverged': diverged}
 
 
-__all__ = ['steady_amplitude', 'frequency_sweep', 'steady_batch', 'SweepResult', 'PHI']
+__all__ = ['steady_amplitude', 'frequency_sweep', 'steady_batch', 'SweepResult']

@@ -1,0 +1,98 @@
+"""``gear-ros claims``: every claim of the study checked, as a Markdown report."""
+import math
+from pathlib import Path
+import time
+
+from gear_ros.cli import UsageError
+from gear_ros.cli._common import progress
+
+NAME = 'claims'
+HELP = "check the study's claims against its formula, harmonic balance and simulation"
+
+
+def add_arguments(parser):
+    """Register the verb's options."""
+    parser.add_argument('--out', type=Path, help='write the report here (default: stdout)')
+    parser.add_argument('--workers', type=int, default=None,
+                        help='processes for the sweeps (default: one per core)')
+
+
+def _fmt(value):
+    if isinstance(value, bool):
+        return 'yes' if value else 'no'
+    if isinstance(value, float):
+        if math.isnan(value):
+            return 'n/a'
+        if math.isinf(value):
+            return 'unbounded'
+        return f'{value:.4g}'
+    return str(value)
+
+
+def _table(header, rows):
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    lines += ['| ' + ' | '.join(_fmt(v) for v in row) + ' |' for row in rows]
+    return lines
+
+
+def render(claims, cases, seconds):
+    """Return the Markdown report."""
+    from gear_ros.core import study_check
+    out = ["# gear_ros: the study's claims, checked", '',
+           "Each claim of `MODEL.md` is tested against the study's own multiple-scales formula "
+           '(as written), against our harmonic balance about the static equilibrium, and against '
+           'the numerical solution of the full delay equation (RK4, dt = 0.01, continuous '
+           'delayed terms; up and down continuation sweeps over sigma in -0.3..0.3, '
+           f'{study_check.SIGMA.size} points, steady state detected per point). Where the study '
+           'and the mathematics disagree, the numbers below follow the mathematics.', '',
+           '_' + ' '.join(study_check.__doc__.split('\n\n')[1].split()) + '_', '',
+           '| claim | verdict |', '|---|---|']
+    out += [f'| {c.number}: {c.text} | **{c.verdict}** |' for c in claims]
+    for c in claims:
+        out += ['', f'## Claim {c.number}: {c.verdict}', '', f'> {c.text}', '',
+                f'- Analytic: {c.analytic}', f'- Numeric: {c.numeric}', '']
+        if c.table:
+            out += _table(c.header, c.table)
+    out += ['', '## Error of the analytic formulas against the numeric sweeps', '',
+            'Max abs error: the largest distance, over sigma, between a numeric steady amplitude '
+            '(up or down sweep) and the nearest analytic root. Peak error: (analytic peak - '
+            'numeric peak) / numeric peak. "unbounded": the formula has no bounded peak (N <= 0).',
+            '']
+    rows = []
+    for label, case in cases.items():
+        rows.append((label, case.peak['numeric'][1], case.peak['study'][1],
+                     case.error['study'][0], 100 * case.error['study'][1],
+                     case.peak['harmonic_balance'][1], case.error['harmonic_balance'][0],
+                     100 * case.error['harmonic_balance'][1]))
+    out += _table(('case', 'numeric peak', 'study peak', 'study max abs err', 'study peak err %',
+                   'harm. bal. peak', 'harm. bal. max abs err', 'harm. bal. peak err %'), rows)
+    finite = [r for r in rows if all(math.isfinite(v) for v in r[1:])]
+    if finite:
+        mean_study = sum(abs(r[4]) for r in finite) / len(finite)
+        mean_hb = sum(abs(r[7]) for r in finite) / len(finite)
+        out += ['', f'Over the {len(finite)} cases with a bounded peak, the mean |peak error| is '
+                f"{mean_study:.1f} % for the study's formula and {mean_hb:.1f} % for harmonic "
+                'balance.']
+    out += ['', f'_Computed in {seconds:.0f} s by `gear-ros claims`._', '']
+    return '\n'.join(out)
+
+
+def run(args):
+    """Run the verb."""
+    from gear_ros.core.study_check import check_claims
+    if args.out is not None and not args.out.parent.exists():
+        raise UsageError(f'directory {args.out.parent} does not exist')
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f'--workers must be at least 1, got {args.workers}')
+    start = time.perf_counter()
+    claims, cases = check_claims(progress=progress, workers=args.workers)
+    report = render(claims, cases, time.perf_counter() - start)
+    if args.out is None:
+        print(report)
+    else:
+        args.out.write_text(report)
+        counts = {}
+        for c in claims:
+            counts[c.verdict] = counts.get(c.verdict, 0) + 1
+        print(f'wrote {args.out}: ' + ', '.join(f'{n} {v}' for v, n in counts.items()))
+    return 0

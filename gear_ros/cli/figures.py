@@ -1,0 +1,79 @@
+"""``gear-ros figures``: the study's parameter-study figures, analytic and numeric."""
+from pathlib import Path
+
+from gear_ros.cli import UsageError
+from gear_ros.cli._common import progress
+
+NAME = 'figures'
+HELP = ("write the study's figures: effects of f, kf, g1, g2, tau_d, tau_v; time histories "
+        'and phase portraits for none/optimal/poor')
+COLORS = ['tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown']
+
+
+def add_arguments(parser):
+    """Register the verb's options."""
+    parser.add_argument('--out', type=Path, default=Path('out/figures'),
+                        help='output directory (created; default: out/figures)')
+    parser.add_argument('--workers', type=int, default=None,
+                        help='processes for the sweeps (default: one per core)')
+
+
+def figure_specs():
+    """``[(file stem, title, [(label, plant, ctrl), ...])]`` of the parameter studies."""
+    from gear_ros.core import load_scenario, NO_CONTROL, with_updates
+    plant, ctrl = load_scenario('baseline')
+    specs = [
+        ('effect_f', 'no control: dynamic load f',
+         [(f'f={v}', with_updates(plant, f=v), NO_CONTROL) for v in (0.1, 0.2, 0.3)]),
+        ('effect_kf', 'no control: mesh stiffness fluctuation kf',
+         [(f'kf={v}', with_updates(plant, kf=v), NO_CONTROL) for v in (0.1, 0.2, 0.3)]),
+        ('effect_g1', 'displacement gain g1 (g2 = 0.1, tau = T/9)',
+         [(f'g1={v}', plant, with_updates(ctrl, g1=v)) for v in (-0.1, 0.0, 0.1, 0.2, 0.3)]),
+        ('effect_g2', 'velocity gain g2 (g1 = 0.1, tau = T/9)',
+         [(f'g2={v}', plant, with_updates(ctrl, g2=v)) for v in (-0.2, -0.1, 0.0, 0.1)]),
+        ('effect_tau_d', 'displacement delay tau_d (g1 = g2 = 0.1, tau_v = T/9)',
+         [(f'tau_d={n}', plant, with_updates(ctrl, tau_d_T=v)) for n, v in
+          (('T/9', 1 / 9), ('T/4', 0.25), ('T/3', 1 / 3), ('T/2', 0.5))]),
+        ('effect_tau_v', 'velocity delay tau_v (g1 = g2 = 0.1, tau_d = T/9)',
+         [(f'tau_v={n}', plant, with_updates(ctrl, tau_v_T=v)) for n, v in
+          (('T/9', 1 / 9), ('T/4', 0.25), ('T/2', 0.5), ('3T/4', 0.75))]),
+    ]
+    return specs
+
+
+def run(args):
+    """Run the verb."""
+    from gear_ros import plots
+    from gear_ros.core import load_scenario, multiple_scales, solve
+    from gear_ros.core.study_check import DENSE, evaluate_many
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f'cannot create {args.out}: {exc.strerror}') from None
+    specs = figure_specs()
+    jobs = [(f'{stem}:{label}', p, c) for stem, _, cases in specs for label, p, c in cases]
+    cases = evaluate_many(jobs, progress, args.workers)
+    written = []
+    for stem, title, items in specs:
+        fig, ax = plots.new_figure()
+        for i, (label, plant, ctrl) in enumerate(items):
+            case = cases[f'{stem}:{label}']
+            color = COLORS[i % len(COLORS)]
+            dense = multiple_scales.response(plant, ctrl, DENSE, 'study')
+            plots.plot_response(ax, dense, color, label)
+            plots.plot_sweeps(ax, *case.sweeps, color)
+        plots.finish_response(ax, f'{title}\nlines: study formula; markers: simulation')
+        path = args.out / f'{stem}.png'
+        plots.save(fig, path)
+        written.append(path)
+    for name in ('none', 'optimal', 'poor'):
+        plant, ctrl = load_scenario(name)
+        result = solve(plant, ctrl, periods=200)
+        path = args.out / f'time_{name}.png'
+        plots.plot_run(result, path, f'{name}: g1={ctrl.g1:g}, g2={ctrl.g2:g}, '
+                       f'tau_d={ctrl.tau_d_T:.3g}T, tau_v={ctrl.tau_v_T:.3g}T',
+                       periods_shown=10, forcing_period=plant.forcing_period)
+        written.append(path)
+    for path in written:
+        print(path)
+    return 0

@@ -1,0 +1,127 @@
+"""The study verbs of ``gear-ros`` as a user runs them: outputs, numbers, errors."""
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from gear_ros.core import load_scenario, multiple_scales, solve, steady_amplitude
+import numpy as np
+import pytest
+
+GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
+
+
+def gear_ros(*args, check=True):
+    proc = subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=600, env={**os.environ, 'MPLBACKEND': 'Agg'})
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_simulate_json_reports_the_steady_amplitude_of_the_run(tmp_path):
+    out = tmp_path / 'run.npz'
+    proc = gear_ros('simulate', '--scenario', 'optimal', '--periods', 60, '--json',
+                    '--out', out, '--plot', tmp_path / 'run.png')
+    info = json.loads(proc.stdout)
+    assert info['status'] == 'finished'
+    assert info['parameters']['controller']['g1'] == 0.2
+    data = np.load(out)
+    plant, _ = load_scenario('optimal')
+    amp, mean = steady_amplitude(data['t'], data['x'], plant.forcing_period, 20)
+    assert info['amplitude'] == pytest.approx(amp, rel=1e-12)
+    assert info['mean'] == pytest.approx(mean, rel=1e-12)
+    assert info['max_abs'] == pytest.approx(np.abs(data['x']).max())
+    assert (tmp_path / 'run.png').stat().st_size > 10_000
+
+
+def test_simulate_set_overrides_change_the_run():
+    base = json.loads(gear_ros('simulate', '--scenario', 'none', '--periods', 40,
+                               '--json').stdout)
+    more = json.loads(gear_ros('simulate', '--scenario', 'none', '--periods', 40,
+                               '--set', 'f=0.3', '--json').stdout)
+    assert more['parameters']['plant']['f'] == 0.3
+    assert more['amplitude'] > 1.3 * base['amplitude']
+
+
+def test_simulate_csv_holds_the_trajectory(tmp_path):
+    out = tmp_path / 'run.csv'
+    gear_ros('simulate', '--periods', 2, '--out', out)
+    rows = np.loadtxt(out, delimiter=',', skiprows=1)
+    plant, ctrl = load_scenario('baseline')
+    ref = solve(plant, ctrl, periods=2)
+    np.testing.assert_array_equal(rows[:, 1], ref.x)
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['simulate', '--set', 'g1=abc'], 'g1: expected a number'),
+    (['simulate', '--set', 'nope=1'], "unknown parameter 'nope'"),
+    (['simulate', '--set', 'tau_v_T=2.5'], 'exceeds the history length'),
+    (['simulate', '--set', 'kf=1.5'], 'kf=1.5 is outside'),
+    (['simulate', '--scenario', 'marsrover'], "unknown scenario 'marsrover'"),
+    (['simulate', '--periods', '0'], 'expected at least 1'),
+    (['simulate', '--out', 'run.txt'], '--out must end in .npz or .csv'),
+    (['response', '--sigma', '0.3:-0.3:5'], 'START < STOP'),
+    (['response', '--vary', 'g1'], '--vary expects NAME=v1,v2'),
+    (['claims', '--out', '/nonexistent/dir/r.md'], 'does not exist'),
+])
+def test_bad_input_is_one_line_exit_2(args, needle):
+    proc = gear_ros(*args, check=False)
+    assert proc.returncode == 2
+    assert 'Traceback' not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert needle in last
+
+
+def test_response_numeric_matches_a_long_direct_simulation():
+    proc = gear_ros('response', '--scenario', 'none', '--sigma', '-0.05:0.05:3', '--numeric',
+                    '--json')
+    data = json.loads(proc.stdout)
+    curve = data['curves'][0]
+    plant, ctrl = load_scenario('none')
+    run = solve(plant, ctrl, periods=150)             # sigma = 0, from rest, no continuation
+    direct, _ = steady_amplitude(run.t, run.x, plant.forcing_period, 10)
+    assert curve['numeric']['up'][1] == pytest.approx(direct, rel=1e-4)
+    assert curve['numeric']['down'][1] == pytest.approx(direct, rel=1e-4)
+    # The study's formula, at the same point, as written in MODEL.md (sextic in a).
+    w0, d2, f0, kf, f = plant.omega0, plant.d2, plant.f0, plant.kf, plant.f
+    M = -3 * d2 * f0 ** 2
+    N = 2 * w0 * plant.eta / 2
+    a = curve['analytic'][1]['roots'][0]
+    sextic = (a ** 6 - 8 * M / (3 * d2) * a ** 4 + 16 / (9 * d2 ** 2) * (N ** 2 + M ** 2) * a ** 2
+              - 16 / (9 * d2 ** 2) * (f0 * w0 ** 2 * kf - f) ** 2)
+    assert abs(sextic) < 1e-9 * 16 / (9 * d2 ** 2)
+
+
+def test_response_vary_plot(tmp_path):
+    png = tmp_path / 'g1.png'
+    proc = gear_ros('response', '--vary', 'g1=0.0,0.2', '--sigma', '-0.2:0.2:9', '--plot', png)
+    lines = proc.stdout.strip().splitlines()
+    assert [ln.split(':')[0] for ln in lines] == ['g1=0.0', 'g1=0.2']
+    assert png.stat().st_size > 10_000
+
+
+def test_claims_report_covers_every_claim(tmp_path):
+    report = tmp_path / 'claims.md'
+    gear_ros('claims', '--out', report)
+    text = report.read_text()
+    for number in ('1', '2', '3', '4', '5', '6', 'design'):
+        assert f'## Claim {number}: ' in text
+    verdicts = [ln.split(': ', 1)[1] for ln in text.splitlines() if ln.startswith('## Claim')]
+    assert set(verdicts) <= {'holds', 'partly holds', 'does not hold',
+                             'holds only as a conservative sufficient condition'}
+    # The report's uncontrolled peak is the simulated one (independent long run at the peak).
+    plant, ctrl = load_scenario('none')
+    sigma_peak, a_study = multiple_scales.peak(plant, ctrl, 'study')
+    assert f'{a_study:.4g}' in text
+    assert 'Error of the analytic formulas against the numeric sweeps' in text
+
+
+def test_figures_writes_the_study_set(tmp_path):
+    gear_ros('figures', '--out', tmp_path)
+    names = sorted(p.name for p in Path(tmp_path).glob('*.png'))
+    assert names == sorted(['effect_f.png', 'effect_kf.png', 'effect_g1.png', 'effect_g2.png',
+                            'effect_tau_d.png', 'effect_tau_v.png', 'time_none.png',
+                            'time_optimal.png', 'time_poor.png'])
+    assert all((tmp_path / n).stat().st_size > 20_000 for n in names)

@@ -9,7 +9,10 @@ Equation (``PlantParams``), with ``c = cos(w t + phi)``::
 Control modes:
 
 * ``continuous``: the delayed terms are read from the Hermite history at every RK stage (the
-  ideal DDE, 4th order in ``dt``; needs each nonzero delay >= ``dt``).
+  ideal DDE, 4th order in ``dt``; needs each nonzero delay >= ``dt``). The constant history
+  makes x'' jump at t = 0; that jump reaches the right-hand side at tau_v (a kink), tau_d and
+  2 tau_v, so the steps holding those times are split there (as jitcdde steps on
+  discontinuities), which keeps 4th order when the delays are not multiples of ``dt``.
 * ``sampled``: the feedback is computed once per step from samples ``(t, x, x')`` and held over
   the step (zero-order hold: a digital controller, what the ROS loop does; 1st order in ``dt``
   as a model of the continuous law, exact as a model of the loop).
@@ -91,6 +94,29 @@ def as_tuple(P):
 
 
 @njit(cache=True, inline='always')
+def _substep(P, bx, bv, ba, meta, t, s0, s1, x, v):
+    """RK4 from offset s0 to s1 (in steps) of the step starting at t (continuous law)."""
+    h = P[DT]
+    hs = (s1 - s0) * h
+    sm = 0.5 * (s0 + s1)
+    ca = math.cos(P[OMEGA] * (t + s0 * h) + P[PHI])
+    cb = math.cos(P[OMEGA] * (t + sm * h) + P[PHI])
+    cc = math.cos(P[OMEGA] * (t + s1 * h) + P[PHI])
+    a1 = _accel(P, ca, x, v, _delayed(P, bx, bv, ba, meta, s0, x, v))
+    x2 = x + 0.5 * hs * v
+    v2 = v + 0.5 * hs * a1
+    a2 = _accel(P, cb, x2, v2, _delayed(P, bx, bv, ba, meta, sm, x2, v2))
+    x3 = x + 0.5 * hs * v2
+    v3 = v + 0.5 * hs * a2
+    a3 = _accel(P, cb, x3, v3, _delayed(P, bx, bv, ba, meta, sm, x3, v3))
+    x4 = x + hs * v3
+    v4 = v + hs * a3
+    a4 = _accel(P, cc, x4, v4, _delayed(P, bx, bv, ba, meta, s1, x4, v4))
+    return (x + hs / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4),
+            v + hs / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+
+
+@njit(cache=True, inline='always')
 def _rk4(P, mode, u_ext, bt, bx, bv, ba, meta, k, x, v):
     """One step from (k, x, v); return (ok, x, v, u applied), pushing the new sample."""
     h = P[DT]
@@ -110,6 +136,29 @@ def _rk4(P, mode, u_ext, bt, bx, bv, ba, meta, k, x, v):
     u4 = u1
     if mode == CONTINUOUS:
         buf_set_accel(ba, meta, a1)
+        # Split a step holding a breakpoint of the t = 0 derivative jump (x'' jumps there):
+        # tau_v (kink of the right-hand side), tau_d and 2 tau_v (jumps in its 2nd derivative).
+        b1 = P[TAUV]
+        b2 = 2.0 * P[TAUV]
+        b3 = P[TAUD]
+        lo = min(b1, min(b2, b3))
+        hi = max(b1, max(b2, b3))
+        mid = b1 + b2 + b3 - lo - hi
+        s0 = 0.0
+        xs, vs = x, v
+        split = False
+        for b in (lo, mid, hi):
+            sb = (b - t) / h
+            if sb > s0 + 1e-9 and sb < 1.0 - 1e-9:
+                xs, vs = _substep(P, bx, bv, ba, meta, t, s0, sb, xs, vs)
+                s0 = sb
+                split = True
+        if split:
+            xn, vn = _substep(P, bx, bv, ba, meta, t, s0, 1.0, xs, vs)
+            if not (math.isfinite(xn) and math.isfinite(vn) and abs(xn) <= P[XLIM]):
+                return False, x, v, u1
+            buf_push(bt, bx, bv, ba, meta, (k + 1.0) * h, xn, vn, math.nan)
+            return True, xn, vn, u1
         u2 = _delayed(P, bx, bv, ba, meta, 0.5, x2, v2)
     a2 = _accel(P, c2, x2, v2, u2)
     x3 = x + 0.5 * h * v2

@@ -168,7 +168,29 @@ def peak(plant, ctrl, variant='study'):
     i = change[np.argmin(np.abs(grid[change]))]
     s = brentq(gap, grid[i], grid[i + 1], xtol=1e-12)
     N = coefficients(plant, ctrl, s, variant)[1][0]
-    return s, (abs(F) / N if N > 0.0 else math.inf)
+    if N <= 0.0:
+        return s, math.inf
+
+    # M and N vary with sigma here: the top of the curve is where dG/dsigma = 0 on G = 0,
+    # G = z [(M - gamma z)^2 + N^2] - F^2, i.e. (M - gamma z) M' + N N' = 0.
+    def parts(s):
+        d = 1e-6
+        M, N, _, _ = coefficients(plant, ctrl, [s - d, s, s + d], variant)
+        r = N[1] * (N[2] - N[0]) / (M[2] - M[0])
+        return M[1], r, F ** 2 / (N[1] ** 2 + r ** 2)
+
+    def top(s):
+        M, r, z = parts(s)
+        return M - gamma * z + r
+
+    grid = s + np.linspace(-0.1, 0.1, 201)
+    vals = np.array([top(g) for g in grid])
+    change = np.nonzero(np.diff(np.sign(vals)))[0]
+    if not change.size:
+        return s, abs(F) / N
+    i = change[np.argmin(np.abs(grid[change] - s))]
+    s = brentq(top, grid[i], grid[i + 1], xtol=1e-12)
+    return s, math.sqrt(parts(s)[2])
 
 
 def critical_gain_check(plant, ctrl):

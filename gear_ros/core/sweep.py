@@ -87,23 +87,29 @@ def frequency_sweep(plant, ctrl=NO_CONTROL, sigma=(), direction='up', control='c
     return SweepResult(sig, out[0], out[1], out[2], out[3] == 1.0, direction)
 
 
+@njit(cache=True)
+def _steady_one(P, mode, cap, x0, min_periods, max_periods, tol, settle, row):
+    """One case of :func:`_steady_batch` (a call: the prange body then has one exit)."""
+    bt = np.zeros(cap)
+    bx = np.zeros(cap)
+    bv = np.zeros(cap)
+    ba = np.full(cap, np.nan)
+    meta = np.zeros(1, dtype=np.int64)
+    buf_push(bt, bx, bv, ba, meta, 0.0, x0, 0.0, math.nan)
+    S = np.array([0.0, x0, 0.0, 0.0, 0.0])
+    amp, mean, n, conv = _run_to_steady(P, mode, bt, bx, bv, ba, meta, S, min_periods,
+                                        max_periods, tol, settle)
+    row[0] = amp
+    row[1] = mean
+    row[2] = n
+    row[3] = 1.0 if conv else 0.0
+    row[4] = S[4]
+
+
 @njit(cache=True, parallel=True)
 def _steady_batch(Pm, mode, cap, x0s, min_periods, max_periods, tol, settle, out):
     for i in prange(Pm.shape[0]):
-        bt = np.zeros(cap)
-        bx = np.zeros(cap)
-        bv = np.zeros(cap)
-        ba = np.full(cap, np.nan)
-        meta = np.zeros(1, dtype=np.int64)
-        buf_push(bt, bx, bv, ba, meta, 0.0, x0s[i], 0.0, math.nan)
-        S = np.array([0.0, x0s[i], 0.0, 0.0, 0.0])
-        amp, mean, n, conv = _run_to_steady(Pm[i], mode, bt, bx, bv, ba, meta, S, min_periods,
-                                            max_periods, tol, settle)
-        out[i, 0] = amp
-        out[i, 1] = mean
-        out[i, 2] = n
-        out[i, 3] = 1.0 if conv else 0.0
-        out[i, 4] = S[4]
+        _steady_one(Pm[i], mode, cap, x0s[i], min_periods, max_periods, tol, settle, out[i])
 
 
 def steady_batch(cases, control='continuous', **settings):

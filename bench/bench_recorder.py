@@ -1,0 +1,154 @@
+"""
+Recorder throughput from live topics: offered rate vs recorded rate and drops (target 20k/s).
+
+For each offered rate a fresh recorder process (``python -m gear_ros.recorder_node``) and a
+publisher process (this script with ``--publish``) run in their own LOCALHOST domain. The
+publisher floods ``sensor_msgs/JointState`` (reliable, keep-last 1000, a sequence number in
+``header.stamp.sec``) at the rate for ``--seconds``; then the recorder is stopped with SIGINT and
+the file is counted with the mcap reader. Drops = sent - recorded (by sequence number).
+``rec us/msg``: recorder process CPU (all its threads, start-up and idle included) per message
+recorded; ``pub us/msg``: the same for the publisher; ``load``: 1-min load average (the machine
+is shared: drops track other load).
+
+Run: ``.venv/bin/python bench/bench_recorder.py [--rates 5000 10000 20000 40000] [--seconds 3]``.
+"""
+import argparse
+import os
+from pathlib import Path
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+
+PY = sys.executable
+TOPIC = '/bench/state'
+
+
+def publish(rate, seconds, wait_s):
+    """Be the publisher process: wait for the recorder, flood at ``rate``, print the count."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    rclpy.init()
+    node = rclpy.create_node('bench_publisher')
+    pub = node.create_publisher(JointState, TOPIC, QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    template = bytearray(serialize_message(JointState(
+        name=['gear_mesh'], position=[0.1], velocity=[0.2], effort=[0.3])))
+    deadline = time.monotonic() + wait_s
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    if pub.get_subscription_count() == 0:
+        print('SENT 0 0.0 (no recorder matched)', flush=True)
+        return 1
+    time.sleep(0.3)
+    total = int(rate * seconds)
+    sent = 0
+    t0 = time.perf_counter()
+    while sent < total:
+        due = min(total, int((time.perf_counter() - t0) * rate) + 1)
+        while sent < due:
+            struct.pack_into('<i', template, 4, sent)       # header.stamp.sec = sequence
+            pub.publish(bytes(template))
+            sent += 1
+        if sent < total:
+            lag = (sent / rate) - (time.perf_counter() - t0)
+            if lag > 0.0005:
+                time.sleep(lag)
+    elapsed = time.perf_counter() - t0
+    print(f'SENT {sent} {elapsed:.4f}', flush=True)
+    time.sleep(0.5)                                          # let the reliable tail be acked
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def count_file(path):
+    """Return (sequence numbers recorded, log-time span in s) for the bench topic."""
+    from mcap.reader import make_reader
+    seqs, first, last = set(), None, None
+    with open(path, 'rb') as f:
+        for _, _, message in make_reader(f).iter_messages(topics=[TOPIC]):
+            seqs.add(struct.unpack_from('<i', message.data, 4)[0])
+            first = message.log_time if first is None else first
+            last = message.log_time
+    span = (last - first) / 1e9 if first is not None else 0.0
+    return seqs, span
+
+
+def run_rate(rate, seconds, workdir, depth=None):
+    """Run one recorder + publisher pair; return a result row."""
+    import domain_coordinator
+    from gear_ros.rosenv import ros_env
+    out = Path(workdir) / f'bench_{rate}_{depth}.mcap'
+    out.unlink(missing_ok=True)
+    with domain_coordinator.domain_id() as domain_id:
+        env = ros_env(domain_id=domain_id)
+        rec = subprocess.Popen(
+            [PY, '-m', 'gear_ros.recorder_node', '-o', str(out), '--topics', TOPIC]
+            + ([] if depth is None else ['--depth', str(depth)]),
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            cpu0 = _children_cpu()
+            pub = subprocess.run(
+                [PY, __file__, '--publish', str(rate), '--seconds', str(seconds)],
+                env=env, capture_output=True, text=True, timeout=seconds * 4 + 60)
+            cpu1 = _children_cpu()
+            time.sleep(1.0)
+        finally:
+            rec.send_signal(signal.SIGINT)
+            try:
+                log, _ = rec.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                rec.kill()
+                log, _ = rec.communicate()
+    rec_cpu = _children_cpu() - cpu1
+    line = next((ln for ln in pub.stdout.splitlines() if ln.startswith('SENT')), None)
+    if line is None or rec.returncode != 0:
+        raise RuntimeError(f'rate {rate}: publisher said {pub.stdout!r} {pub.stderr[-500:]!r}; '
+                           f'recorder rc={rec.returncode} log={log[-800:]!r}')
+    sent, elapsed = int(line.split()[1]), float(line.split()[2])
+    seqs, span = count_file(out)
+    recorded = len(seqs & set(range(sent)))
+    return {'target': rate, 'offered': sent / elapsed if elapsed else 0.0, 'sent': sent,
+            'recorded': recorded, 'recorded_rate': recorded / span if span else 0.0,
+            'drops': sent - recorded, 'mb': out.stat().st_size / 1e6,
+            'rec_us': 1e6 * rec_cpu / max(recorded, 1),
+            'pub_us': 1e6 * (cpu1 - cpu0) / max(sent, 1)}
+
+
+def _children_cpu():
+    usage = os.times()
+    return usage.children_user + usage.children_system
+
+
+def main(argv=None):
+    """Run the table (or, with ``--publish``, be the publisher process)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--rates', type=int, nargs='+', default=[5000, 10000, 20000, 30000])
+    parser.add_argument('--seconds', type=float, default=3.0)
+    parser.add_argument('--depth', type=int, help='recorder --depth (default: its own)')
+    parser.add_argument('--keep', metavar='DIR', help='write the MCAP files to DIR and keep them')
+    parser.add_argument('--publish', type=int, metavar='RATE', help=argparse.SUPPRESS)
+    opts = parser.parse_args(argv)
+    if opts.publish:
+        return publish(opts.publish, opts.seconds, wait_s=30.0)
+    print(f'{"target/s":>9} {"offered/s":>10} {"sent":>8} {"recorded":>9} {"recorded/s":>11} '
+          f'{"drops":>7} {"drop %":>7} {"MB":>6} {"rec us/msg":>10} {"pub us/msg":>10}  load')
+    with tempfile.TemporaryDirectory() as tmp:
+        workdir = opts.keep or tmp
+        for rate in opts.rates:
+            r = run_rate(rate, opts.seconds, workdir, opts.depth)
+            print(f'{r["target"]:>9} {r["offered"]:>10.0f} {r["sent"]:>8} {r["recorded"]:>9} '
+                  f'{r["recorded_rate"]:>11.0f} {r["drops"]:>7} '
+                  f'{100.0 * r["drops"] / max(r["sent"], 1):>7.2f} {r["mb"]:>6.1f} '
+                  f'{r["rec_us"]:>10.1f} {r["pub_us"]:>10.1f}  {os.getloadavg()[0]:.1f}',
+                  flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

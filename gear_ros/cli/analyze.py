@@ -1,0 +1,233 @@
+"""
+``gear-ros analyze FILE.mcap``: vibration amplitude over time and around parameter changes.
+
+Reads ``x`` (``position[0]``) of ``/gear/state`` against its header stamp (sim time, the
+study's dimensionless time) and the parameter timeline of ``/parameter_events``. The run is cut
+at every parameter change. Amplitude is the half peak-to-peak of x (mean: the mid-range) over
+whole forcing periods ``2 pi / (sqrt(d1) + sigma)`` (:func:`gear_ros.core.steady_amplitude`),
+with ``d1`` and ``sigma`` as set (by any node) in the recorded parameter events, else
+``--d1``/``--sigma``, else the :class:`~gear_ros.core.params.PlantParams` defaults (a recorder
+started after the plant does not see its start-up values).
+
+* windows: consecutive windows of ``--periods`` forcing periods within each segment;
+* each change: *before* = the last ``--periods`` periods before it, *after* = the last
+  ``--periods`` periods before the next change (or the end): the settled response, and the
+  reduction ``100 (before - after) / before`` percent.
+
+A parameter event is placed in sim time at the stamp of the first state message logged at or
+after it (log times are the recorder's wall clock; the event's own stamp may use either clock).
+ROS-free.
+"""
+import json
+import math
+
+from gear_ros import bag_io, topics
+from gear_ros.cli import UsageError
+import numpy as np
+
+NAME = 'analyze'
+HELP = 'Amplitude of x from /gear/state over time and before/after each parameter change.'
+PLANT_KEYS = ('d1', 'sigma')
+
+
+def add_arguments(parser):
+    """Add ``FILE.mcap [--plot f.png] [--json] [--periods N]``."""
+    parser.add_argument('bag', metavar='FILE.mcap', help='a recording with /gear/state')
+    parser.add_argument('--plot', metavar='F.png', help='save a plot of x and the amplitude')
+    parser.add_argument('--json', action='store_true', help='print JSON instead of text')
+    parser.add_argument('--periods', type=int, default=3, metavar='N',
+                        help='forcing periods per amplitude window (default 3)')
+    parser.add_argument('--d1', type=float, metavar='X',
+                        help='plant d1 at the start if not recorded (default: PlantParams)')
+    parser.add_argument('--sigma', type=float, metavar='X',
+                        help='plant sigma at the start if not recorded (default: PlantParams)')
+
+
+def load_state(path):
+    """Return (log_ns, t, x) arrays of ``/gear/state`` (t: header stamp in s)."""
+    log, t, x = [], [], []
+    for m in bag_io.iter_messages(path, topics=[topics.STATE]):
+        msg = m.message
+        if not len(msg.position):
+            continue
+        log.append(m.log_time_ns)
+        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        x.append(msg.position[0])
+    return np.array(log, dtype=np.int64), np.array(t), np.array(x)
+
+
+def _period(plant):
+    omega = math.sqrt(plant['d1']) + plant['sigma']
+    return 2.0 * math.pi / omega if omega > 0.0 else math.nan
+
+
+def _segments(changes, log_ns, t, initial=None):
+    """Return (initial plant values, changes grouped per event message at their sim time)."""
+    from gear_ros.core import PlantParams
+    defaults = PlantParams()
+    plant = {k: float(getattr(defaults, k)) for k in PLANT_KEYS}
+    plant.update({k: float(v) for k, v in (initial or {}).items() if v is not None})
+    boundaries = []
+    for c in changes:
+        if c.kind == 'deleted':
+            continue
+        i = int(np.searchsorted(log_ns, c.log_time_ns, side='left'))
+        if c.kind == 'new' or i == 0:
+            # declared at start-up, or set before the first state sample: initial values
+            if c.name in PLANT_KEYS and isinstance(c.value, (int, float)):
+                plant[c.name] = float(c.value)
+            continue
+        t_c = float(t[min(i, len(t) - 1)]) if i < len(t) else math.inf
+        if boundaries and boundaries[-1]['log_time_ns'] == c.log_time_ns:
+            boundaries[-1]['set'].append((c.node, c.name, c.value))
+        else:
+            boundaries.append({'log_time_ns': c.log_time_ns, 't': t_c,
+                               'set': [(c.node, c.name, c.value)]})
+    return plant, boundaries
+
+
+def analyze(path, periods=3, d1=None, sigma=None):
+    """
+    Return the analysis dict of a recording (raises BagError / UsageError).
+
+    ``d1``, ``sigma``: the plant values at the start when the recording holds no parameter
+    event for them (recorded events win).
+    """
+    from gear_ros.core import PlantParams, steady_amplitude    # numerics core: on demand
+    if periods < 1:
+        raise UsageError(f'--periods {periods}: must be >= 1')
+    d1_0 = PlantParams().d1 if d1 is None else d1
+    if not (d1_0 > 0.0 and math.sqrt(d1_0) + (sigma or 0.0) > 0.0):
+        raise UsageError(f'--d1 {d1} / --sigma {sigma}: the forcing frequency '
+                         'sqrt(d1) + sigma must be positive')
+    summary = bag_io.describe(path)
+    if summary.topic(topics.STATE) is None or summary.topic(topics.STATE).count == 0:
+        raise UsageError(f'{path}: no {topics.STATE} messages to analyse')
+    log_ns, t, x = load_state(path)
+    if len(t) < 2:
+        raise UsageError(f'{path}: fewer than 2 {topics.STATE} samples with a position')
+    if np.any(np.diff(t) < 0):              # stamps out of order (e.g. a reset): sort by time
+        order = np.argsort(t, kind='stable')
+        log_ns, t, x = log_ns[order], t[order], x[order]
+    plant, found = _segments(bag_io.parameter_timeline(path), log_ns, t,
+                             {'d1': d1, 'sigma': sigma})
+    boundaries = []
+    for b in found:
+        if not t[0] < b['t'] <= t[-1]:
+            continue                         # after the last sample: nothing to compare
+        if boundaries and boundaries[-1]['t'] == b['t']:
+            boundaries[-1]['set'].extend(b['set'])
+        else:
+            boundaries.append(b)
+    edges = [t[0]] + [b['t'] for b in boundaries] + [t[-1]]
+    windows, segments = [], []
+    current = dict(plant)
+    for k in range(len(edges) - 1):
+        if k > 0:
+            for _, name, value in boundaries[k - 1]['set']:
+                if name in PLANT_KEYS and isinstance(value, (int, float)):
+                    current[name] = float(value)
+        lo, hi = edges[k], edges[k + 1]
+        last = k == len(edges) - 2
+        sel = (t >= lo) & ((t <= hi) if last else (t < hi))
+        period = _period(current)
+        ts, xs = t[sel], x[sel]
+        try:
+            amp, mean = steady_amplitude(ts, xs, period, periods)
+        except ValueError:                   # shorter than one forcing period
+            amp, mean = math.nan, math.nan
+        segments.append({'t_start': float(lo), 't_end': float(hi), 'period': period,
+                         'plant': dict(current), 'amplitude': _num(amp), 'mean': _num(mean)})
+        w0 = lo
+        while w0 + periods * period <= hi + 1e-9:
+            w1 = w0 + periods * period
+            wsel = (ts >= w0) & (ts <= w1)
+            if np.count_nonzero(wsel) > 1:
+                xw = xs[wsel]
+                top, bottom = float(xw.max()), float(xw.min())
+                windows.append({'t_start': float(w0), 't_end': float(w1),
+                                'amplitude': 0.5 * (top - bottom), 'mean': 0.5 * (top + bottom)})
+            w0 = w1
+    changes = []
+    for k, b in enumerate(boundaries):
+        before, after = segments[k]['amplitude'], segments[k + 1]['amplitude']
+        reduction = (100.0 * (before - after) / before
+                     if before and after is not None else None)
+        changes.append({'t': b['t'], 'log_time_ns': b['log_time_ns'],
+                        'set': [{'node': n, 'name': p, 'value': v} for n, p, v in b['set']],
+                        'before': before, 'after': after, 'reduction_percent': _num(reduction)})
+    return {'path': str(path), 'samples': int(len(t)), 't_start': float(t[0]),
+            't_end': float(t[-1]), 'periods_per_window': periods, 'segments': segments,
+            'windows': windows, 'changes': changes}
+
+
+def _num(v):
+    return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else float(v)
+
+
+def _fmt(v, spec='.4f'):
+    return '-' if v is None else format(v, spec)
+
+
+def plot(result, t, x, path):
+    """Save x(t), the window amplitudes and the parameter changes to ``path``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (ax_x, ax_a) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
+    ax_x.plot(t, x, lw=0.6, color='tab:blue')
+    ax_x.set_ylabel('x (DTE)')
+    ax_x.set_title(f'{result["path"]}: transmission error and amplitude')
+    for w in result['windows']:
+        ax_a.hlines(w['amplitude'], w['t_start'], w['t_end'], color='tab:red')
+    ax_a.set_ylabel(f'amplitude ({result["periods_per_window"]} periods)')
+    ax_a.set_xlabel('sim time (dimensionless)')
+    for c in result['changes']:
+        label = ', '.join(f'{s["name"]}={_value(s["value"])}' for s in c['set'])
+        for ax in (ax_x, ax_a):
+            ax.axvline(c['t'], color='0.4', ls='--', lw=0.8)
+        ax_x.annotate(label, (c['t'], 1.0), xycoords=('data', 'axes fraction'),
+                      rotation=90, va='top', ha='right', fontsize=8)
+    ax_a.set_ylim(bottom=0.0)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _value(v):
+    return f'{v:g}' if isinstance(v, float) else str(v)
+
+
+def run(args):
+    """Print (or save) the analysis of ``args.bag``."""
+    try:
+        result = analyze(args.bag, args.periods, d1=args.d1, sigma=args.sigma)
+        if args.plot:
+            _, t, x = load_state(args.bag)
+            order = np.argsort(t, kind='stable')
+            plot(result, t[order], x[order], args.plot)
+    except bag_io.BagError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f'{args.plot}: cannot write the plot: {exc.strerror or exc}') from None
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f'{result["path"]}: {result["samples"]} samples of {topics.STATE}, '
+          f'sim time {result["t_start"]:.2f} .. {result["t_end"]:.2f}')
+    print(f'Segments (amplitude over the last {args.periods} forcing periods of each):')
+    for s in result['segments']:
+        print(f'  t {s["t_start"]:>9.2f} .. {s["t_end"]:>9.2f}  period {s["period"]:.4f}  '
+              f'amplitude {_fmt(s["amplitude"])}  mean {_fmt(s["mean"])}')
+    print(f'Parameter changes: {len(result["changes"])}')
+    for c in result['changes']:
+        label = ', '.join(f'{s["node"]} {s["name"]}={_value(s["value"])}' for s in c['set'])
+        print(f'  t {c["t"]:>9.2f}  {label}: amplitude {_fmt(c["before"])} -> '
+              f'{_fmt(c["after"])} ({_fmt(c["reduction_percent"], "+.1f")} % reduction)')
+    print(f'Windows: {len(result["windows"])} of {args.periods} periods'
+          + (f', amplitude {min(w["amplitude"] for w in result["windows"]):.4f} .. '
+             f'{max(w["amplitude"] for w in result["windows"]):.4f}'
+             if result['windows'] else ''))
+    if args.plot:
+        print(f'plot: {args.plot}')
+    return 0

@@ -1,0 +1,241 @@
+"""
+``gear-ros to-rerun RUN.mcap -o RUN.rrd``: offline conversion, same layout as the live bridge.
+
+Reading: by default through Rerun's own MCAP reader (``rerun.chunk.McapReader``, decoder
+``ros2_reflection``: the complete CDR decode in Rust, handed over as Arrow arrays), about 30x
+faster than decoding message by message with mcap_ros2 (``--reader mcap_ros2``, through
+:mod:`gear_ros.bag_io`; see ``bench/bench_to_rerun.py``), which stays as the reference the
+tests compare against. JointState values are element 0 of each array (NaN when empty).
+Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes.
+"""
+from dataclasses import dataclass, field
+from pathlib import Path
+import re
+from typing import List, Tuple
+
+from gear_ros import bag_io, topics
+from gear_ros.cli import UsageError
+import numpy as np
+
+NAME = 'to-rerun'
+HELP = 'Convert a recorded MCAP run into a Rerun .rrd (time series, phase, response curve).'
+READERS = ('rerun', 'mcap_ros2')
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+_EMPTY_I = np.empty(0, np.int64)
+_EMPTY_F = np.empty(0, np.float64)
+
+
+@dataclass
+class Run:
+    """Arrays of a recorded run. Times in ns: ``*_t`` stamps (sim time), ``*_wall`` log times."""
+
+    state_t: np.ndarray = field(default_factory=lambda: _EMPTY_I)
+    state_wall: np.ndarray = field(default_factory=lambda: _EMPTY_I)
+    x: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    v: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    u: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    force_t: np.ndarray = field(default_factory=lambda: _EMPTY_I)
+    force_wall: np.ndarray = field(default_factory=lambda: _EMPTY_I)
+    u_cmd: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    changes: List[Tuple[int, str, dict]] = field(default_factory=list)   # (log ns, node, values)
+
+
+def read_run(path, reader='rerun'):
+    """Return the :class:`Run` in the MCAP ``path``; :class:`UsageError` if it is unusable."""
+    if reader not in READERS:
+        raise UsageError(f'--reader must be one of {", ".join(READERS)}, got {reader!r}')
+    try:
+        summary = bag_io.describe(path)
+    except bag_io.BagError as exc:
+        raise UsageError(str(exc)) from None
+    for topic in (topics.STATE, topics.FEEDBACK_FORCE):
+        info = summary.topic(topic)
+        if info is not None and info.type != JOINT_STATE:
+            raise UsageError(f'{path}: {topic} has type {info.type}, expected {JOINT_STATE}')
+    info = summary.topic(topics.STATE)
+    if info is None or info.count == 0:
+        raise UsageError(f'{path}: no {topics.STATE} messages (topics: '
+                         + (', '.join(t.name for t in summary.topics) or 'none') + ')')
+    wanted = [t for t in (topics.STATE, topics.FEEDBACK_FORCE, topics.PARAMETER_EVENTS)
+              if summary.topic(t) is not None]
+    try:
+        run = _read_rerun(path, wanted) if reader == 'rerun' else _read_mcap_ros2(path, wanted)
+    except bag_io.BagError as exc:
+        raise UsageError(str(exc)) from None
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'{path}: cannot decode: {" ".join(str(exc).split())}') from None
+    if run.state_t.size != info.count:
+        raise UsageError(f'{path}: decoded {run.state_t.size} of {info.count} {topics.STATE} '
+                         f'messages (reader {reader})')
+    return run
+
+
+# --- fast path: Rerun's MCAP reader -----------------------------------------------------------
+
+def _first(lists):
+    """Element 0 of each row of a ``ListArray<double>`` (NaN for an empty row)."""
+    offsets = lists.offsets.to_numpy()
+    values = lists.values.to_numpy(zero_copy_only=False)
+    starts, counts = offsets[:-1], np.diff(offsets)
+    if counts.size and counts.min() >= 1:
+        return values[starts].astype(np.float64)
+    out = np.full(counts.size, np.nan)
+    ok = counts > 0
+    out[ok] = values[starts[ok]]
+    return out
+
+
+def _joint_state_arrays(column):
+    """Return ``(stamp_ns, position0, velocity0, effort0)`` from a reflected message column."""
+    import pyarrow.compute as pc
+    msgs = column.flatten()
+    if len(msgs) != len(column):
+        raise ValueError('a reflected JointState row does not hold exactly one message')
+    stamp = pc.struct_field(pc.struct_field(msgs, 'header'), 'stamp')
+    t = (pc.struct_field(stamp, 'sec').to_numpy().astype(np.int64) * 1_000_000_000
+         + pc.struct_field(stamp, 'nanosec').to_numpy().astype(np.int64))
+    return (t,) + tuple(_first(pc.struct_field(msgs, name))
+                        for name in ('position', 'velocity', 'effort'))
+
+
+def _message_column(batch):
+    names = [n for n in batch.schema.names if n.endswith(':message')]
+    if len(names) != 1:
+        raise ValueError(f'expected one reflected message column, got {names}')
+    return names[0], batch.column(names[0])
+
+
+def _read_rerun(path, wanted):
+    from rerun.chunk import McapReader
+    reader = McapReader(str(path), decoders=['ros2_reflection'],
+                        include_topic_regex=[f'^{re.escape(t)}$' for t in wanted])
+    parts = {t: [] for t in wanted}
+    for chunk in reader.stream():
+        topic = chunk.entity_path
+        if topic not in parts or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if 'message_log_time' not in batch.schema.names:
+            continue
+        name, column = _message_column(batch)
+        log_ns = batch.column('message_log_time').cast('int64').to_numpy()
+        if topic == topics.PARAMETER_EVENTS:
+            for log_time, row in zip(log_ns, column.to_pylist()):
+                for event in row:
+                    parts[topic].append((int(log_time),) + _event(event))
+        else:
+            if not name.startswith('sensor_msgs.msg.JointState:'):
+                raise ValueError(f'{topic} decodes as {name.split(":")[0]}, not JointState')
+            parts[topic].append((log_ns,) + _joint_state_arrays(column))
+    return _assemble(parts.get(topics.STATE, []), parts.get(topics.FEEDBACK_FORCE, []),
+                     parts.get(topics.PARAMETER_EVENTS, []))
+
+
+def _event(event):
+    from gear_ros.rerun_sink import parameter_event_values
+    return parameter_event_values(event)
+
+
+def _assemble(state_parts, force_parts, changes):
+    run = Run(changes=sorted(changes, key=lambda c: c[0]))
+    if state_parts:
+        wall, t, x, v, u = (np.concatenate(c) for c in zip(*state_parts))
+        order = np.argsort(wall, kind='stable')
+        if np.any(np.diff(order) != 1):
+            wall, t, x, v, u = (a[order] for a in (wall, t, x, v, u))
+        run.state_wall, run.state_t, run.x, run.v, run.u = wall, t, x, v, u
+    if force_parts:
+        wall, t, _, _, u = (np.concatenate(c) for c in zip(*force_parts))
+        order = np.argsort(wall, kind='stable')
+        run.force_wall, run.force_t, run.u_cmd = wall[order], t[order], u[order]
+    return run
+
+
+# --- reference path: mcap_ros2 through bag_io -------------------------------------------------
+
+def _read_mcap_ros2(path, wanted):
+    state, force, changes = [], [], []
+    for item in bag_io.iter_messages(path, topics=wanted):
+        msg = item.message
+        if item.topic == topics.PARAMETER_EVENTS:
+            changes.append((item.log_time_ns,) + _event(msg))
+            continue
+        row = (item.log_time_ns, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+               *(float(seq[0]) if len(seq) else np.nan
+                 for seq in (msg.position, msg.velocity, msg.effort)))
+        (state if item.topic == topics.STATE else force).append(row)
+
+    def arrays(rows):
+        if not rows:
+            return []
+        cols = list(zip(*rows))
+        return [(np.array(cols[0], np.int64), np.array(cols[1], np.int64),
+                 *(np.array(c, np.float64) for c in cols[2:]))]
+    return _assemble(arrays(state), arrays(force), changes)
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_interval_s=None):
+    """Log ``run`` into the ``.rrd`` file ``output``; return the :class:`RerunSink` (counts)."""
+    from gear_ros.rerun_sink import close_recording, open_recording, RerunSink
+    rec = open_recording(save=output, recording_id=recording_id)
+    try:
+        sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s)
+        cuts = [int(np.searchsorted(run.state_wall, log_ns, side='left'))
+                for log_ns, _, _ in run.changes]
+        start = 0
+        for cut, (_, node, values) in zip(cuts + [run.state_t.size],
+                                          run.changes + [(None, None, None)]):
+            if cut > start:
+                sink.log_samples(run.state_t[start:cut], run.x[start:cut], run.v[start:cut],
+                                 run.u[start:cut], run.state_wall[start:cut])
+                start = cut
+            if values:
+                sink.update_params(values, source=node)
+        sink.log_forces(run.force_t, run.u_cmd, run.force_wall)
+    finally:
+        close_recording(rec)
+    return sink
+
+
+def add_arguments(parser):
+    """Add this verb's arguments."""
+    parser.add_argument('mcap', metavar='RUN.mcap', help='a run recorded by gear_ros')
+    parser.add_argument('-o', '--output', metavar='RUN.rrd',
+                        help='output file (default: the input name with .rrd)')
+    parser.add_argument('--scenario', help='parameters before the first /parameter_events '
+                        'entry (name or YAML file; default: the study baseline)')
+    parser.add_argument('--reader', choices=READERS, default='rerun',
+                        help='MCAP decoder: rerun (fast, default) or mcap_ros2 (reference)')
+    parser.add_argument('--phase-interval', type=float, metavar='SECONDS',
+                        help='sim time between phase-portrait updates (default: one forcing '
+                        'period)')
+
+
+def run(args):
+    """Convert; print one summary line."""
+    src = Path(args.mcap)
+    out = Path(args.output) if args.output else src.with_suffix('.rrd')
+    if out.suffix != '.rrd':
+        raise UsageError(f'{out}: the output name must end in .rrd')
+    if out.resolve() == src.resolve():
+        raise UsageError(f'{out}: the output must not be the input file')
+    if not out.parent.is_dir():
+        raise UsageError(f'{out}: directory {out.parent} does not exist')
+    if args.phase_interval is not None and not args.phase_interval > 0.0:
+        raise UsageError(f'--phase-interval must be > 0, got {args.phase_interval}')
+    plant = ctrl = None
+    if args.scenario:
+        from gear_ros.core import load_scenario
+        try:
+            plant, ctrl = load_scenario(args.scenario)
+        except (ValueError, OSError) as exc:
+            raise UsageError(f'--scenario {args.scenario}: {exc}') from None
+    data = read_run(src, args.reader)
+    sink = write_rrd(data, out, plant, ctrl, recording_id=src.stem,
+                     phase_interval_s=args.phase_interval)
+    span = (data.state_t[-1] - data.state_t[0]) * 1e-9
+    print(f'{out}: {sink.samples} state samples over {span:.6g} s of sim time, '
+          f'{sink.forces} commanded forces, {len(data.changes)} parameter events')
+    return 0

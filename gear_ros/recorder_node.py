@@ -1,0 +1,294 @@
+"""
+Recorder node: write live topics to a ros2-profile MCAP (``ros2 bag record`` without rosbag2).
+
+Subscriptions are raw, so the CDR bytes from the wire are stored unchanged; the file layout
+(schemas, QoS metadata, chunks, crash safety) is :class:`gear_ros.bag_io.Ros2McapWriter`'s.
+Each topic is subscribed once a publisher appears (the graph is polled), with a QoS the
+publishers can match: reliable only if every publisher offers reliable, transient-local only if
+every one offers it, and a deep keep-last queue so bursts are not dropped. The publishers'
+offered QoS is stored in the channel metadata, as rosbag2 does.
+
+Time: the log time of a message is the wall clock (``time.time_ns()``, ns since the Unix
+epoch) when the recorder takes it from the middleware, as ``ros2 bag record`` does without
+``--use-sim-time``; never ``/clock``. Under ``use_sim_time`` the sim clock may pause, run faster
+than real time or jump back on a reset; wall-clock log times stay ordered (``ros2 bag play``
+paces and orders by them) and let a replay reproduce the real arrival timing, while sim time
+stays in the data: the recorded ``/clock`` messages and the header stamps (which the analysis
+uses). Take order is used rather than the rmw's ``received_timestamp`` because messages of
+different topics are taken out of arrival order, which would make log times go back; a wall
+clock step back is clamped by the writer (``Ros2McapWriter.clamped``). The publish time is the
+publisher's ``source_timestamp``. The recorder's own timers (graph polling, closing idle chunks)
+run on the steady clock, so a paused or fast ``/clock`` changes neither.
+
+The file is finished on Ctrl-C, SIGTERM and in :meth:`RecorderNode.destroy_node`; after a
+SIGKILL or power loss at most the last ``--chunk-seconds`` are lost: ``gear-ros recover``.
+"""
+import argparse
+import importlib
+import signal
+import sys
+import time
+
+from gear_ros import bag_io, rosenv, topics
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+DEFAULT_DEPTH = 1000      # subscription queue per topic (bursts at 20k msg/s)
+DRAIN_MAX = 500           # messages taken per callback before yielding to other entities
+
+
+def message_class(type_name):
+    """Import the Python class of ``pkg/msg/Type`` (no rosidl_runtime_py in the wheels)."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts.insert(1, 'msg')
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'invalid message type {type_name!r}')
+    pkg, namespace, name = parts
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{namespace}'), name)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {type_name} is not installed') from None
+
+
+def qos_to_dict(qos):
+    """Return a rclpy ``QoSProfile`` as a :func:`gear_ros.bag_io.qos_profile` dict."""
+    return bag_io.qos_profile(
+        reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
+        history=qos.history.name.lower(), depth=qos.depth,
+        deadline=bag_io.duration_dict(qos.deadline.nanoseconds),
+        lifespan=bag_io.duration_dict(qos.lifespan.nanoseconds),
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_duration=bag_io.duration_dict(
+            qos.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(offered, depth=DEFAULT_DEPTH):
+    """Return a QoS that matches every offered profile (rclpy ``QoSProfile`` list)."""
+    reliable = bool(offered) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _hidden(name):
+    return any(part.startswith('_') for part in name.split('/'))
+
+
+class RecorderNode(Node):
+    """Record ``topics`` (default :data:`gear_ros.topics.RECORDED`) or all topics to ``output``."""
+
+    def __init__(self, output, topic_names=None, all_topics=False, chunk_seconds=1.0,
+                 poll_period=0.5, depth=DEFAULT_DEPTH, fsync=False, **kwargs):
+        super().__init__(kwargs.pop('node_name', 'gear_recorder'), **kwargs)
+        self._all = all_topics
+        wanted = topics.RECORDED if topic_names is None else topic_names
+        self._wanted = [] if all_topics else [self.resolve_topic_name(t) for t in wanted]
+        self._depth = depth
+        self._writer = bag_io.Ros2McapWriter(output, chunk_seconds=chunk_seconds, fsync=fsync)
+        self.output = output
+        self._subs = {}           # topic -> subscription
+        self._skipped = set()     # topics that cannot be recorded (warned once)
+        self._mismatch = set()    # topics with a publisher our QoS does not match (warned once)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)    # runs even when /clock is paused
+        self._poll_timer = self.create_timer(poll_period, self._discover, clock=steady)
+        self._flush_timer = self.create_timer(min(0.1, chunk_seconds / 4.0), self._on_flush,
+                                              clock=steady)
+        what = 'all topics' if all_topics else ', '.join(self._wanted)
+        self.get_logger().info(f'recording {what} to {output}')
+        self._discover()
+
+    @property
+    def counts(self):
+        """Return the messages written so far, per topic."""
+        return dict(self._writer.counts)
+
+    @property
+    def writer(self):
+        """Return the :class:`gear_ros.bag_io.Ros2McapWriter` (closed after :meth:`close`)."""
+        return self._writer
+
+    def _candidates(self):
+        graph = dict(self.get_topic_names_and_types())
+        if self._all:
+            return [(name, types) for name, types in sorted(graph.items()) if not _hidden(name)]
+        return [(name, graph[name]) for name in self._wanted if name in graph]
+
+    def _discover(self):
+        if self._writer.closed:
+            return
+        for name, types in self._candidates():
+            if name in self._skipped:
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if name in self._subs:
+                self._check_match(name, infos)
+                continue
+            if not infos:
+                continue
+            self._subscribe(name, types, infos)
+
+    def _subscribe(self, name, types, infos):
+        log = self.get_logger()
+        type_name = types[0]
+        if len(types) > 1:
+            log.warning(f'{name} has several types {types}: recording {type_name} only')
+        try:
+            msg_type = message_class(type_name)
+            offered = [info.qos_profile for info in infos if info.topic_type == type_name]
+            hashes = {str(i.topic_type_hash) for i in infos if i.topic_type == type_name}
+            self._writer.add_topic(name, type_name, [qos_to_dict(q) for q in offered],
+                                   hashes.pop() if len(hashes) == 1 else None)
+        except (ValueError, FileNotFoundError) as exc:
+            log.warning(f'not recording {name}: {exc}')
+            self._skipped.add(name)
+            return
+        qos = subscription_qos(offered, self._depth)
+        holder = []
+        self._subs[name] = holder
+        holder.append(self.create_subscription(
+            msg_type, name, self._make_callback(name, msg_type, holder), qos, raw=True))
+        log.info(f'subscribed to {name} ({type_name}, {qos.reliability.name.lower()}, '
+                 f'{qos.durability.name.lower()})')
+
+    def _make_callback(self, name, msg_type, holder):
+        write = self._writer.write
+        time_ns = time.time_ns
+
+        def on_message(data, info):
+            write(name, data, time_ns(), info['source_timestamp'] or None)
+            handle = holder[0].handle           # drain what else is queued, in one go
+            with handle:
+                for _ in range(DRAIN_MAX):
+                    taken = handle.take_message(msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    write(name, data, time_ns(), info['source_timestamp'] or None)
+        return on_message
+
+    def _check_match(self, name, infos):
+        if name in self._mismatch:
+            return
+        sub = self._subs[name][0]
+        if (sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and any(
+                i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)):
+            self._mismatch.add(name)
+            self.get_logger().warning(
+                f'a best-effort publisher appeared on {name}, which is recorded reliable: '
+                'its messages are not recorded (restart the recorder to include it)')
+
+    def _on_flush(self):
+        if not self._writer.closed:
+            self._writer.maybe_flush(time.time_ns())
+
+    def close(self):
+        """Finish the MCAP file and log the message counts (idempotent)."""
+        if self._writer.closed:
+            return
+        self._writer.close()
+        counts = self._writer.counts
+        detail = ', '.join(f'{t}: {n}' for t, n in sorted(counts.items())) or 'none'
+        self.get_logger().info(
+            f'wrote {self._writer.message_count} messages in {self._writer.chunk_count} chunks '
+            f'to {self.output} ({detail})')
+        if self._writer.clamped:
+            self.get_logger().info(
+                f'{self._writer.clamped} log times were raised to keep them non-decreasing')
+
+    def destroy_node(self):
+        """Finish the file, then destroy the node."""
+        self.close()
+        return super().destroy_node()
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def build_parser(prog='recorder'):
+    """Return the command-line parser of :func:`main` (also used by ``ros2 bag record``)."""
+    parser = _ArgumentParser(prog=prog, description='Record ROS 2 topics to an MCAP file.')
+    parser.add_argument('-o', '--output', required=True, metavar='FILE.mcap',
+                        help='output file (must end in .mcap and not exist)')
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument('--topics', nargs='+', metavar='T',
+                       help=f'topics to record (default: {" ".join(topics.RECORDED)})')
+    which.add_argument('-a', '--all', action='store_true', help='record every topic')
+    parser.add_argument('--chunk-seconds', type=float, default=1.0, metavar='S',
+                        help='close a chunk after S seconds of log time (default 1.0): '
+                             'the most a crash can lose')
+    parser.add_argument('--depth', type=int, default=DEFAULT_DEPTH, metavar='N',
+                        help=f'subscription queue per topic (default {DEFAULT_DEPTH}): how many '
+                             'messages a stalled recorder can hold before it drops')
+    parser.add_argument('--fsync', action='store_true',
+                        help='sync every closed chunk to the disk (power-loss safety)')
+    return parser
+
+
+def parse_args(argv, prog='recorder'):
+    """Parse ``argv`` (no program name, no ROS arguments); exit 2 with one line if bad."""
+    parser = build_parser(prog)
+    opts = parser.parse_args(argv)
+    if not opts.output.endswith('.mcap'):
+        parser.error(f'--output {opts.output}: the file name must end in .mcap')
+    from pathlib import Path
+    out = Path(opts.output)
+    if out.exists():
+        parser.error(f'--output {opts.output}: exists already (remove it or choose another name)')
+    if not out.parent.is_dir():
+        parser.error(f'--output {opts.output}: directory {out.parent} does not exist')
+    if not 1 <= opts.depth <= 1_000_000:
+        parser.error(f'--depth {opts.depth}: must be in [1, 1000000]')
+    if not 0.0 < opts.chunk_seconds < 3600.0:
+        parser.error(f'--chunk-seconds {opts.chunk_seconds:g}: must be in (0, 3600)')
+    return opts
+
+
+def main(args=None):
+    """Run the recorder until Ctrl-C or SIGTERM; return the exit code."""
+    argv = list(sys.argv if args is None else args)
+    rosenv.apply_defaults()
+    opts = parse_args(remove_ros_args(argv)[1:], prog=argv[0].rsplit('/', 1)[-1] or 'recorder')
+    stop = []
+
+    def on_signal(signum, frame):
+        if stop:
+            raise KeyboardInterrupt          # a second Ctrl-C: stop waiting
+        stop.append(signum)
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        node = RecorderNode(opts.output, topic_names=opts.topics, all_topics=opts.all,
+                            chunk_seconds=opts.chunk_seconds, depth=opts.depth,
+                            fsync=opts.fsync)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,452 @@
+"""
+Rerun view of a gear run: time series, phase portrait, amplitude-frequency curve (no rclpy).
+
+:class:`RerunSink` logs into a ``rerun.RecordingStream`` that its caller opened (see
+:func:`open_recording`). Timelines: ``sim_time`` (duration, from the message stamps) and
+``wall_time`` (timestamp: receipt time live, MCAP log time offline). Entities:
+
+* ``gear/x``, ``gear/v`` (x'), ``gear/u`` (``/gear/state`` effort: the force held over the
+  step that ended at the stamp) and ``gear/u_cmd`` (``/gear/feedback_force``: the force
+  commanded from its stamp on): scalar series;
+* ``gear/amplitude``: measured amplitude (half peak-to-peak over the whole forcing periods of
+  the recent window); ``gear/param_marks``: a marker on the x plot at each parameter change;
+* ``phase/trajectory`` (x against x' over the last ``phase_periods`` forcing periods) and
+  ``phase/now``; ``response/analytic`` (the study's multiple-scales curve: stable branches
+  coloured, unstable grey, re-logged when parameters change) and ``response/measured``
+  (current sigma, measured amplitude); ``events``: parameter changes as text.
+
+Rerun's 2D views draw y downwards, so ``phase`` and ``response`` carry a transform that flips
+y (``response``'s also stretches sigma to a square plot, re-logged with each curve); the logged
+values are the true ones.
+"""
+import math
+import time
+
+from gear_ros.core import (ControllerParams, field_info, multiple_scales, PlantParams,
+                           steady_amplitude, validate_controller, validate_plant, with_updates)
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+APP_ID = 'gear_ros'
+SIM_TIME = 'sim_time'
+WALL_TIME = 'wall_time'
+
+X, V, U, U_CMD = 'gear/x', 'gear/v', 'gear/u', 'gear/u_cmd'
+AMPLITUDE, MARKS = 'gear/amplitude', 'gear/param_marks'
+PHASE, TRAJECTORY, NOW = 'phase', 'phase/trajectory', 'phase/now'
+RESPONSE, ANALYTIC, MEASURED = 'response', 'response/analytic', 'response/measured'
+EVENTS = 'events'
+
+_STABLE = (31, 119, 180)
+_UNSTABLE = (160, 160, 160)
+_STYLE = {X: ('x', (31, 119, 180)), V: ("x'", (255, 127, 14)), U: ('u applied', (44, 160, 44)),
+          U_CMD: ('u commanded', (150, 190, 150)), AMPLITUDE: ('amplitude', (148, 103, 189))}
+_PLANT_FIELDS = frozenset(field_info(PlantParams))
+_CTRL_FIELDS = frozenset(field_info(ControllerParams))
+_SIGMA_BOUNDS = field_info(PlantParams)['sigma']['bounds']
+NS = 1_000_000_000
+
+
+def default_blueprint(window_s=60.0):
+    """Return the layout: x, x', u over the last ``window_s`` of sim time; phase; response; log."""
+    scroll = rrb.VisibleTimeRange(
+        SIM_TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-float(window_s)),
+        end=rrb.TimeRangeBoundary.cursor_relative())
+    series = rrb.Vertical(
+        rrb.TimeSeriesView(name='x: transmission error', origin='/',
+                           contents=[f'/{X}', f'/{AMPLITUDE}', f'/{MARKS}'], time_ranges=scroll),
+        rrb.TimeSeriesView(name="x': velocity", origin='/', contents=[f'/{V}'],
+                           time_ranges=scroll),
+        rrb.TimeSeriesView(name='u: feedback force', origin='/', contents=[f'/{U}', f'/{U_CMD}'],
+                           time_ranges=scroll))
+    right = rrb.Vertical(
+        rrb.Spatial2DView(name="phase portrait (x, x')", origin='/', contents=[f'/{PHASE}/**']),
+        rrb.Spatial2DView(name='amplitude vs detuning sigma', origin='/',
+                          contents=[f'/{RESPONSE}/**']),
+        rrb.TextLogView(name='parameter changes', origin=f'/{EVENTS}'),
+        row_shares=[2, 2, 1])
+    return rrb.Blueprint(rrb.Horizontal(series, right, column_shares=[3, 2]),
+                         rrb.TimePanel(timeline=SIM_TIME, state='collapsed'),
+                         rrb.BlueprintPanel(state='collapsed'),
+                         rrb.SelectionPanel(state='collapsed'))
+
+
+def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recording_id=None,
+                   blueprint=None, spawn_port=9876):
+    """
+    Return a ``RecordingStream`` sending to a file, a gRPC viewer and/or a spawned viewer.
+
+    ``save``: path of an ``.rrd`` file; ``connect``: a viewer URL
+    (``rerun+http://127.0.0.1:9876/proxy``); ``spawn``: start a native viewer. At least one.
+    Raises ``ValueError`` (one line) for a bad URL or an unwritable file.
+    """
+    if not (save or connect or spawn):
+        raise ValueError('choose a sink: save to a file, connect to a viewer URL, or spawn one')
+    rec = rr.RecordingStream(app_id, recording_id=recording_id)
+    rec.set_log_time_enabled(False)        # content depends on the data only
+    sinks = []
+    try:
+        if spawn:
+            rec.spawn(port=spawn_port, connect=False)
+            sinks.append(rr.GrpcSink(f'rerun+http://127.0.0.1:{spawn_port}/proxy'))
+        if connect:
+            sinks.append(rr.GrpcSink(connect))
+        if save:
+            sinks.append(rr.FileSink(str(save)))
+        rec.set_sinks(*sinks, default_blueprint=blueprint or default_blueprint())
+    except (RuntimeError, OSError) as exc:
+        raise ValueError(' '.join(str(exc).split())) from None
+    return rec
+
+
+def close_recording(rec, timeout_s=30.0):
+    """Flush ``rec`` and close its sinks (an ``.rrd`` gets its footer)."""
+    rec.flush(timeout_sec=timeout_s)
+    rec.disconnect()
+
+
+def _times(t_ns, wall_ns):
+    return [rr.TimeColumn(SIM_TIME, duration=np.asarray(t_ns, np.int64).view('timedelta64[ns]')),
+            rr.TimeColumn(WALL_TIME,
+                          timestamp=np.asarray(wall_ns, np.int64).view('datetime64[ns]'))]
+
+
+def _strips_array(x, y, picks):
+    """Return the Arrow ``LineStrip2D`` array of strips ``(x[p], y[p])`` for each ``p``."""
+    idx = np.concatenate(picks)
+    xy = np.empty((idx.size, 2), dtype=np.float32)
+    xy[:, 0], xy[:, 1] = x[idx], y[idx]
+    offsets = np.zeros(len(picks) + 1, dtype=np.int32)
+    np.cumsum([p.size for p in picks], out=offsets[1:])
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(xy.ravel()), 2)
+    kind = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    return pa.ListArray.from_arrays(pa.array(offsets), inner.cast(kind.value_type), type=kind)
+
+
+def analytic_strips(plant, ctrl, sigma, variant='study'):
+    """
+    Return ``(strips, stable)``: the response curve cut where stability or root count changes.
+
+    Each strip is an ``(k, 2)`` array of ``(sigma, amplitude)``; ``stable`` a bool per strip.
+    """
+    r = multiple_scales.response(plant, ctrl, sigma, variant)
+    finite = np.isfinite(r.amplitude)
+    count = finite.sum(axis=1)
+    strips, stable = [], []
+    for j in range(r.amplitude.shape[1]):
+        ok = finite[:, j]
+        key = np.where(ok, r.stable[:, j].astype(int) + 10 * count, -1)
+        cuts = np.flatnonzero(np.diff(key) != 0) + 1
+        for run in np.split(np.arange(len(key)), cuts):
+            if run.size >= 2 and ok[run[0]]:
+                strips.append(np.column_stack((r.sigma[run], r.amplitude[run, j])))
+                stable.append(bool(r.stable[run[0], j]))
+    return strips, stable
+
+
+def _describe(params, keys=None):
+    info = field_info(type(params))
+    keys = sorted(info) if keys is None else keys
+    return ', '.join(f'{k}={getattr(params, k):g}' if isinstance(getattr(params, k), float)
+                     else f'{k}={getattr(params, k)}' for k in keys)
+
+
+class RerunSink:
+    """
+    Log gear samples to ``rec`` in batches, with the derived views.
+
+    Batched: :meth:`log_samples` / :meth:`log_forces` take arrays (one ``send_columns`` per
+    entity). Live: :meth:`add_sample` / :meth:`add_force` buffer one message each and flush
+    when ``batch_size`` samples wait or ``flush_interval_s`` of wall time has passed since the
+    last flush (call :meth:`flush_if_due` from a timer so quiet topics still flush).
+    The phase portrait, the measured amplitude and its point on the response plot are
+    re-logged each ``phase_interval_s`` of sim time (``None``: once per forcing period), at
+    most ``phase_max_per_batch`` times per batch (``None``: no limit; live use: 1, the newest).
+    """
+
+    def __init__(self, rec, plant=None, ctrl=None, *, phase_periods=3.0, phase_points=1500,
+                 phase_interval_s=None, phase_max_per_batch=None, flush_interval_s=0.05,
+                 batch_size=500, sigma_range=(-0.4, 0.4), sigma_points=801, variant='study',
+                 clock=time.monotonic, wall_clock=time.time_ns):
+        self._rec = rec
+        self.plant = PlantParams() if plant is None else plant
+        self.ctrl = ControllerParams() if ctrl is None else ctrl
+        self.phase_periods = float(phase_periods)
+        self.phase_points = int(phase_points)
+        self.phase_interval_s = phase_interval_s
+        self.phase_max_per_batch = phase_max_per_batch
+        self.flush_interval_s = float(flush_interval_s)
+        self.batch_size = int(batch_size)
+        self.sigma_range = tuple(sigma_range)
+        self.sigma_points = int(sigma_points)
+        self.variant = variant
+        self._clock = clock
+        self._wall_clock = wall_clock
+        self._state = ([], [], [], [], [])       # t, x, v, u, wall
+        self._force = ([], [], [])               # t, u, wall
+        self._last_flush = clock()
+        self._change = ('initial parameters: plant ' + _describe(self.plant)
+                        + '; controller ' + _describe(self.ctrl), 'INFO')
+        self._win = (np.empty(0, np.int64), np.empty(0), np.empty(0))
+        self._last_mark = None
+        self._last_t = None
+        self.samples = 0
+        self.forces = 0
+        self.updates = 0
+        self.changes = 0
+        self._log_static()
+
+    # --- setup --------------------------------------------------------------------------------
+
+    def _log_static(self):
+        rec = self._rec
+        for entity, (name, color) in _STYLE.items():
+            rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
+        rec.log(MARKS, rr.SeriesPoints(names='parameter change', colors=[(214, 39, 40)],
+                                       markers='cross', marker_sizes=8.0), static=True)
+        rec.log(PHASE, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def set_params(self, plant=None, ctrl=None, note=''):
+        """Take new parameters; logged (text, marker, curve) at the next sample's time."""
+        self._flush_state()                      # earlier samples belong to the old values
+        plant = self.plant if plant is None else plant
+        ctrl = self.ctrl if ctrl is None else ctrl
+        diffs = [f'{k} {getattr(old, k)!r} -> {getattr(new, k)!r}'
+                 for old, new in ((self.plant, plant), (self.ctrl, ctrl))
+                 for k in field_info(type(new)) if getattr(old, k) != getattr(new, k)]
+        if not diffs:
+            return False
+        self.plant, self.ctrl = plant, ctrl
+        text = (f'{note}: ' if note else '') + '; '.join(diffs)
+        self._queue_change(text, 'INFO')
+        return True
+
+    def update_params(self, values, source=''):
+        """
+        Apply ``{name: value}`` of plant and controller parameters (others are ignored).
+
+        Invalid combinations are not applied; they are logged as a warning. Returns whether
+        anything changed.
+        """
+        plant_up = {k: _coerce(PlantParams, k, v) for k, v in values.items()
+                    if k in _PLANT_FIELDS}
+        ctrl_up = {k: _coerce(ControllerParams, k, v) for k, v in values.items()
+                   if k in _CTRL_FIELDS}
+        if not plant_up and not ctrl_up:
+            return False
+        plant = with_updates(self.plant, **plant_up)
+        ctrl = with_updates(self.ctrl, **ctrl_up)
+        errors = validate_plant(plant) + validate_controller(ctrl, plant)
+        if errors:
+            self._flush_state()
+            asked = ', '.join(f'{k}={v!r}' for k, v in {**plant_up, **ctrl_up}.items())
+            self._queue_change(f'{source or "parameters"}: ignored {asked}: '
+                               + '; '.join(errors), 'WARN')
+            return False
+        return self.set_params(plant, ctrl, note=source)
+
+    def _queue_change(self, text, level):
+        if self._change is not None:
+            old_text, old_level = self._change
+            text = old_text + ' | ' + text
+            level = 'WARN' if 'WARN' in (level, old_level) else level
+        self._change = (text, level)
+
+    def _emit_change(self, t_ns, wall_ns, x):
+        text, level = self._change
+        self._change = None
+        self.changes += 1
+        rec = self._rec
+        rec.set_time(SIM_TIME, duration=np.timedelta64(int(t_ns), 'ns'))
+        rec.set_time(WALL_TIME, timestamp=np.datetime64(int(wall_ns), 'ns'))
+        rec.log(EVENTS, rr.TextLog(text, level=level))
+        if math.isfinite(x):
+            rec.log(MARKS, rr.Scalars(float(x)))
+        grid = self._sigma_grid()
+        strips, stable = analytic_strips(self.plant, self.ctrl, grid, self.variant)
+        if strips:
+            top = max(float(np.max(s[:, 1])) for s in strips)
+            stretch = min(max(top / (grid[-1] - grid[0]), 0.5), 100.0)
+            rec.log(RESPONSE, rr.Transform3D(scale=[stretch, -1.0, 1.0]))   # display only
+            rec.log(ANALYTIC, rr.LineStrips2D(
+                strips, colors=[_STABLE if s else _UNSTABLE for s in stable],
+                labels=['stable' if s else 'unstable' for s in stable],
+                radii=rr.components.Radius.ui_points(1.5)))
+        else:
+            rec.log(ANALYTIC, rr.Clear(recursive=False))
+
+    def _sigma_grid(self):
+        lo, hi = self.sigma_range
+        s_peak, _ = multiple_scales.peak(self.plant, self.ctrl, self.variant)
+        for s in (self.plant.sigma, s_peak):
+            if math.isfinite(s):
+                lo, hi = min(lo, s - 0.1), max(hi, s + 0.1)
+        lo, hi = max(lo, _SIGMA_BOUNDS[0]), min(hi, _SIGMA_BOUNDS[1])
+        return np.unique(np.append(np.linspace(lo, hi, self.sigma_points), self.plant.sigma))
+
+    # --- batched path -------------------------------------------------------------------------
+
+    def log_samples(self, t_ns, x, v, u, wall_ns=None):
+        """Log state samples (arrays of equal length; ``t_ns`` sim time in ns)."""
+        t = np.asarray(t_ns, dtype=np.int64).ravel()
+        x, v, u = (np.asarray(a, dtype=np.float64).ravel() for a in (x, v, u))
+        n = t.size
+        if not (x.size == v.size == u.size == n):
+            raise ValueError(f'sample arrays differ in length: t {n}, x {x.size}, v {v.size}, '
+                             f'u {u.size}')
+        if n == 0:
+            return
+        wall = self._wall_array(wall_ns, n)
+        if self._change is not None:
+            self._emit_change(t[0], wall[0], x[0])
+        index = _times(t, wall)
+        for entity, values in ((X, x), (V, v), (U, u)):
+            self._rec.send_columns(entity, indexes=index,
+                                   columns=rr.Scalars.columns(scalars=values))
+        self.samples += n
+        starts = np.flatnonzero(np.diff(t) < 0) + 1       # sim time went back: a reset
+        for seg in np.split(np.arange(n), starts) if starts.size else [slice(None)]:
+            self._update_phase(t[seg], x[seg], v[seg], wall[seg])
+
+    def log_forces(self, t_ns, u, wall_ns=None):
+        """Log commanded forces (``/gear/feedback_force``) as ``gear/u_cmd``."""
+        t = np.asarray(t_ns, dtype=np.int64).ravel()
+        u = np.asarray(u, dtype=np.float64).ravel()
+        if u.size != t.size:
+            raise ValueError(f'force arrays differ in length: t {t.size}, u {u.size}')
+        if t.size == 0:
+            return
+        wall = self._wall_array(wall_ns, t.size)
+        self._rec.send_columns(U_CMD, indexes=_times(t, wall),
+                               columns=rr.Scalars.columns(scalars=u))
+        self.forces += t.size
+
+    def _wall_array(self, wall_ns, n):
+        if wall_ns is None:
+            return np.full(n, self._wall_clock(), dtype=np.int64)
+        wall = np.asarray(wall_ns, dtype=np.int64).ravel()
+        if wall.size != n:
+            raise ValueError(f'wall_ns has {wall.size} entries for {n} samples')
+        return wall
+
+    def _update_phase(self, t, x, v, wall):
+        period = self.plant.forcing_period
+        period_ns = period * NS
+        window_ns = self.phase_periods * period_ns
+        interval_ns = (self.phase_interval_s or period) * NS
+        if self._last_t is not None and t[0] < self._last_t:
+            self._win = (np.empty(0, np.int64), np.empty(0), np.empty(0))
+            self._last_mark = None
+        marks = np.floor_divide(t, interval_ns).astype(np.int64)
+        prev = marks[0] if self._last_mark is None else self._last_mark
+        upd = np.flatnonzero(np.diff(np.concatenate(([prev], marks))) != 0)
+        if self.phase_max_per_batch is not None:
+            upd = upd[upd.size - min(upd.size, self.phase_max_per_batch):]
+        wt, wx, wv = (np.concatenate(p) for p in zip(self._win, (t, x, v)))
+        offset = wt.size - t.size
+        if upd.size:
+            ends = offset + upd + 1
+            starts = np.searchsorted(wt, wt[ends - 1] - window_ns, side='right')
+            picks, amps = [], np.full(upd.size, np.nan)
+            for i, (a, b) in enumerate(zip(starts, ends)):
+                step = max(1, math.ceil((b - a) / self.phase_points))
+                picks.append(np.arange(b - 1, a - 1, -step)[::-1])   # newest point included
+                if wt[b - 1] - wt[a] >= period_ns and b - a >= 2:
+                    amps[i] = steady_amplitude(wt[a:b] * 1e-9, wx[a:b], period)[0]
+            index = _times(t[upd], wall[upd])
+            self._rec.send_columns(TRAJECTORY, indexes=index, columns=rr.LineStrips2D.columns(
+                strips=_strips_array(wx, wv, picks)))
+            self._rec.send_columns(NOW, indexes=index, columns=rr.Points2D.columns(
+                positions=np.column_stack((x[upd], v[upd]))))
+            ok = np.isfinite(amps)
+            if ok.any():
+                index = _times(t[upd][ok], wall[upd][ok])
+                self._rec.send_columns(AMPLITUDE, indexes=index,
+                                       columns=rr.Scalars.columns(scalars=amps[ok]))
+                sig = np.full(int(ok.sum()), self.plant.sigma)
+                self._rec.send_columns(MEASURED, indexes=index, columns=rr.Points2D.columns(
+                    positions=np.column_stack((sig, amps[ok])),
+                    labels=[f'measured a={a:.3f}' for a in amps[ok]]))
+            self.updates += upd.size
+        keep = wt > wt[-1] - window_ns
+        self._win = (wt[keep], wx[keep], wv[keep])
+        self._last_mark = marks[-1]
+        self._last_t = t[-1]
+
+    # --- per-message path ---------------------------------------------------------------------
+
+    def add_sample(self, t_ns, x, v, u, wall_ns=None):
+        """Buffer one state sample; flush when the batch is full or the interval has passed."""
+        for buf, value in zip(self._state, (t_ns, x, v, u,
+                                            self._wall_clock() if wall_ns is None else wall_ns)):
+            buf.append(value)
+        self.flush_if_due()
+
+    def add_force(self, t_ns, u, wall_ns=None):
+        """Buffer one commanded force; flushed like :meth:`add_sample`."""
+        for buf, value in zip(self._force,
+                              (t_ns, u, self._wall_clock() if wall_ns is None else wall_ns)):
+            buf.append(value)
+        self.flush_if_due()
+
+    @property
+    def pending(self):
+        """Buffered samples and forces not logged yet."""
+        return len(self._state[0]) + len(self._force[0])
+
+    def flush_if_due(self):
+        """Flush if ``batch_size`` messages wait or ``flush_interval_s`` has passed; True if so."""
+        waiting = self.pending
+        if waiting and (waiting >= self.batch_size
+                        or self._clock() - self._last_flush >= self.flush_interval_s):
+            self.flush()
+            return True
+        return False
+
+    def _flush_state(self):
+        if self._state[0]:
+            t, x, v, u, wall = self._state
+            self._state = ([], [], [], [], [])
+            self.log_samples(t, x, v, u, wall)
+
+    def flush(self):
+        """Log everything buffered now."""
+        self._flush_state()
+        if self._force[0]:
+            t, u, wall = self._force
+            self._force = ([], [], [])
+            self.log_forces(t, u, wall)
+        self._last_flush = self._clock()
+
+
+def _coerce(cls, name, value):
+    kind = field_info(cls)[name]['type']
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+_PARAMETER_FIELDS = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value'}
+
+
+def parameter_event_values(event):
+    """
+    Return ``(node, {name: value})`` of a ``ParameterEvent`` (new and changed parameters).
+
+    ``event`` is a message object (rclpy, mcap_ros2) or a dict with the same fields.
+    """
+    def get(obj, key):
+        return obj[key] if isinstance(obj, dict) else getattr(obj, key)
+
+    values = {}
+    for group in ('new_parameters', 'changed_parameters'):
+        for p in get(event, group):
+            value = get(p, 'value')
+            field = _PARAMETER_FIELDS.get(int(get(value, 'type')))
+            if field is not None:
+                values[str(get(p, 'name'))] = get(value, field)
+    return str(get(event, 'node')), values

@@ -35,14 +35,20 @@ RUNNING, DIVERGED = 0, 1
 STATUS = {RUNNING: 'running', DIVERGED: 'diverged'}
 
 # Layout of the packed parameter vector P.
-(D1, D2, ETA, F0, F, KF, OMEGA, PHI, G1, G2, TAUD, TAUV, UMAX, ENABLED, XLIM, DT) = range(16)
-N_P = 16
+(D1, D2, ETA, F0, F, KF, OMEGA, PHI, G1, G2, TAUD, TAUV, UMAX, ENABLED, XLIM, DT,
+ BLO, BMID, BHI) = range(19)
+N_P = 19
 # Layout of the state vector S: step index, x, x', last force, status.
 SK, SX, SV, SU, SST = range(5)
 
 
-def pack(plant, ctrl, phi=0.0):
-    """Return the parameter vector the kernels take."""
+def pack(plant, ctrl, phi=0.0, breakpoints=True):
+    """
+    Return the parameter vector the kernels take.
+
+    ``breakpoints``: the run starts from the constant history, so x'' jumps at t = 0 and the
+    steps holding tau_v, 2 tau_v and tau_d are split (a continued run has no such jumps).
+    """
     P = np.empty(N_P)
     P[D1], P[D2], P[ETA] = plant.d1, plant.d2, plant.eta
     P[F0], P[F], P[KF] = plant.f0, plant.f, plant.kf
@@ -51,6 +57,10 @@ def pack(plant, ctrl, phi=0.0):
     P[TAUD], P[TAUV] = ctrl.tau_d(plant), ctrl.tau_v(plant)
     P[UMAX], P[ENABLED] = ctrl.u_max, float(ctrl.enabled)
     P[XLIM], P[DT] = plant.x_limit, plant.dt
+    tau_d, tau_v = P[TAUD], P[TAUV]
+    times = [b for b in (tau_v, 2.0 * tau_v, tau_d) if b > 0.0] if ctrl.enabled else []
+    times = sorted(times) if breakpoints and times else [-1.0]
+    P[BLO], P[BMID], P[BHI] = times[0], times[len(times) // 2], times[-1]
     return P
 
 
@@ -90,10 +100,10 @@ def _delayed(P, bx, bv, ba, meta, c, x, v):
 def as_tuple(P):
     """P as a tuple of scalars: loads the compiler can keep in registers (arrays may alias)."""
     return (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12],
-            P[13], P[14], P[15])
+            P[13], P[14], P[15], P[16], P[17], P[18])
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def _substep(P, bx, bv, ba, meta, t, s0, s1, x, v):
     """RK4 from offset s0 to s1 (in steps) of the step starting at t (continuous law)."""
     h = P[DT]
@@ -138,21 +148,16 @@ def _rk4(P, mode, u_ext, bt, bx, bv, ba, meta, k, x, v):
         buf_set_accel(ba, meta, a1)
         # Split a step holding a breakpoint of the t = 0 derivative jump (x'' jumps there):
         # tau_v (kink of the right-hand side), tau_d and 2 tau_v (jumps in its 2nd derivative).
-        b1 = P[TAUV]
-        b2 = 2.0 * P[TAUV]
-        b3 = P[TAUD]
-        lo = min(b1, min(b2, b3))
-        hi = max(b1, max(b2, b3))
-        mid = b1 + b2 + b3 - lo - hi
         s0 = 0.0
         xs, vs = x, v
         split = False
-        for b in (lo, mid, hi):
-            sb = (b - t) / h
-            if sb > s0 + 1e-9 and sb < 1.0 - 1e-9:
-                xs, vs = _substep(P, bx, bv, ba, meta, t, s0, sb, xs, vs)
-                s0 = sb
-                split = True
+        if P[BHI] > t and P[BLO] < t + h:          # one compare pair per step otherwise
+            for b in (P[BLO], P[BMID], P[BHI]):
+                sb = (b - t) / h
+                if sb > s0 + 1e-9 and sb < 1.0 - 1e-9:
+                    xs, vs = _substep(P, bx, bv, ba, meta, t, s0, sb, xs, vs)
+                    s0 = sb
+                    split = True
         if split:
             xn, vn = _substep(P, bx, bv, ba, meta, t, s0, 1.0, xs, vs)
             if not (math.isfinite(xn) and math.isfinite(vn) and abs(xn) <= P[XLIM]):

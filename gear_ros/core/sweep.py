@@ -73,7 +73,7 @@ def frequency_sweep(plant, ctrl=NO_CONTROL, sigma=(), direction='up', control='c
     for i in order:
         p = with_updates(plant, sigma=float(sig[i]))
         _check(p, ctrl, control)
-        P = pack(p, ctrl, phi)
+        P = pack(p, ctrl, phi, breakpoints=(i == order[0]))
         amp, mean, n, conv = _run_to_steady(P, MODES[control], *hist.arrays, S,
                                             opts['min_periods'], opts['max_periods'],
                                             opts['tol'], opts['settle'])

@@ -229,7 +229,9 @@ def test_topic_list_and_info(graph):
     result = graph.ros2('topic', 'info', '/joint_states')
     assert result.stdout == ('Type: sensor_msgs/msg/JointState\nPublisher count: 1\n'
                              'Subscription count: 0\n'), result.stderr
-    verbose = graph.ros2('topic', 'info', '-v', '/joint_states').stdout
+    # Endpoints can be discovered before their node's name (``_NODE_NAME_UNKNOWN_``): retry.
+    verbose = graph.ros2_until('Node name: gear_test', 'topic', 'info', '-v',
+                               '/joint_states').stdout
     assert verbose.startswith('Type: sensor_msgs/msg/JointState\n\nPublisher count: 1\n\n'
                               'Node name: gear_test\nNode namespace: /\n')
     assert 'Endpoint type: PUBLISHER\n' in verbose and '  Reliability: RELIABLE\n' in verbose

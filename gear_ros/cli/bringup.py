@@ -1,0 +1,99 @@
+"""
+``gear-ros bringup``: run the plant and controller processes (and a recorder, a Rerun bridge).
+
+The processes get a private ``ROS_DOMAIN_ID`` (printed; the user's own if set) with discovery
+kept on this host. Ctrl-C (or ``--duration``) stops them in order: plant and controller first,
+then recorder and bridge so that their files are complete. ROS-free until :func:`run`.
+"""
+import math
+from pathlib import Path
+import sys
+
+from gear_ros.cli import UsageError
+
+NAME = 'bringup'
+HELP = 'Run the gear plant and controller as ROS 2 processes (optionally recording).'
+MODES = ('realtime', 'lockstep', 'fast')
+
+
+def add_arguments(parser):
+    """Add the bring-up options."""
+    parser.add_argument('--scenario', default='baseline',
+                        help='preset name (baseline, none, optimal, poor, automotive, industrial,'
+                             ' aerospace) or a ROS params .yaml file (default: baseline)')
+    parser.add_argument('--mode', choices=MODES, default='realtime',
+                        help='plant pacing (default realtime)')
+    parser.add_argument('--rate', type=float, metavar='HZ',
+                        help='realtime steps per wall second (default: the plant default, 1000)')
+    parser.add_argument('--record', metavar='FILE.mcap', help='also record the run to MCAP')
+    parser.add_argument('--rerun', metavar='FILE.rrd', help='also save a Rerun recording')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help='stop after S wall seconds (default: run until Ctrl-C)')
+    parser.add_argument('--log-dir', metavar='DIR',
+                        help='write each process output to DIR/<name>.log (default: terminal)')
+
+
+def _check_output(path, suffix, option):
+    if path is None:
+        return None
+    out = Path(path)
+    if out.suffix != suffix:
+        raise UsageError(f'{option} {path}: the file name must end in {suffix}')
+    if out.exists():
+        raise UsageError(f'{option} {path}: exists already (remove it or choose another name)')
+    if not out.parent.is_dir():
+        raise UsageError(f'{option} {path}: directory {out.parent} does not exist')
+    return out
+
+
+def check(args):
+    """Validate the options; return the resolved scenario file (raises :class:`UsageError`)."""
+    from gear_ros.core import load_scenario, scenario_path
+    try:
+        path = scenario_path(args.scenario)
+        load_scenario(path)
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'--scenario {args.scenario}: {exc}') from None
+    if args.rate is not None and not (1.0 <= args.rate <= 20000.0):
+        raise UsageError(f'--rate {args.rate:g}: must be in [1, 20000] Hz')
+    if args.rate is not None and args.mode != 'realtime':
+        raise UsageError('--rate applies to --mode realtime only')
+    if args.duration is not None and not (0.0 < args.duration < math.inf):
+        raise UsageError(f'--duration {args.duration:g}: must be a positive number of seconds')
+    _check_output(args.record, '.mcap', '--record')
+    _check_output(args.rerun, '.rrd', '--rerun')
+    if args.record and args.rerun and Path(args.record).resolve() == Path(args.rerun).resolve():
+        raise UsageError('--record and --rerun must be different files')
+    return path
+
+
+def run(args):
+    """Start the processes; wait for Ctrl-C, ``--duration`` or a process exiting."""
+    path = check(args)
+    from gear_ros.bringup import Bringup
+    loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
+                   rerun=args.rerun, log_dir=args.log_dir)
+    exited = None
+    try:
+        loop.start()
+        pids = ', '.join(f'{n} {p.pid}' for n, p in loop.processes.items())
+        print(f'gear-ros bringup: scenario {path.stem}, mode {args.mode}, ROS_DOMAIN_ID='
+              f'{loop.domain_id} ({pids}); Ctrl-C stops', flush=True)
+        exited = loop.wait(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        codes = loop.stop()
+    if exited is not None:
+        print(f'gear-ros bringup: {exited} exited with code {codes.get(exited)}',
+              file=sys.stderr)
+        return 1
+    bad = {n: c for n, c in codes.items() if c not in (0, None)}
+    if bad:
+        print('gear-ros bringup: exit codes ' + ', '.join(f'{n} {c}' for n, c in bad.items()),
+              file=sys.stderr)
+        return 1
+    for out in (args.record, args.rerun):
+        if out:
+            print(f'gear-ros bringup: wrote {out}')
+    return 0

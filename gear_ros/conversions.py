@@ -1,0 +1,152 @@
+"""
+Messages of the gear loop: the only module that touches message fields.
+
+Stamps are sim time: one second of stamp is one unit of the model's dimensionless time, and
+step ``k`` of size ``dt`` is stamped ``round(k * dt * 1e9)`` ns (see :func:`stamp_ns`), so
+nodes match messages to steps by index, ``k = round(stamp_ns / (dt * 1e9))``.
+
+``/gear/state`` (``sensor_msgs/JointState``, joint ``gear_mesh``), stamped ``t_k``:
+``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``, ``effort[0]`` = the force the plant held
+over the step that *ended* at ``t_k``, i.e. over ``[t_k - dt, t_k)`` (0 for the first state
+after a start or reset). The state is published when ``t_k`` is reached, before the force for
+the step starting at ``t_k`` is known (a controller without lookahead needs ``x(t_k)`` to
+compute it), so the force applied over ``[t_k, t_k + dt)`` is the ``effort`` of the next state.
+
+``/gear/feedback_force`` (``sensor_msgs/JointState``), stamped with the sim time ``t_j`` the
+force is valid for (held over ``[t_j, t_j + dt)``): ``effort[0] = u``; ``position[0]`` and
+``velocity[0]`` are the delayed measurements ``x(t_j - tau_d)`` and ``x'(t_j - tau_v)`` it was
+computed from.
+
+``/gear/transmission_error`` (``std_msgs/Float64``): ``x(t_k)``, published with each state.
+"""
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from gear_ros.topics import JOINT_NAME
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+STATE_MSG = JointState
+FORCE_MSG = JointState
+TE_MSG = Float64
+CLOCK_MSG = Clock
+DIAGNOSTICS_MSG = DiagnosticArray
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+_NS = 1_000_000_000
+
+
+def stamp_ns(k, dt):
+    """Return the stamp (integer ns of sim time) of step ``k`` of size ``dt``."""
+    return round(k * dt * 1e9)
+
+
+def step_index(ns, dt):
+    """Return the step index whose stamp is nearest ``ns``."""
+    return round(ns / (dt * 1e9))
+
+
+def set_stamp(stamp, ns):
+    """Write integer nanoseconds ``ns`` (>= 0) into a ``builtin_interfaces/Time``."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), _NS)
+
+
+def time_msg(ns):
+    """Return a ``builtin_interfaces/Time`` for integer nanoseconds ``ns``."""
+    t = Time()
+    set_stamp(t, ns)
+    return t
+
+
+def ns_of(stamp):
+    """Return the integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * _NS + stamp.nanosec
+
+
+class PlantMessages:
+    """Pre-built ``/clock``, ``/gear/state`` and ``/gear/transmission_error`` messages."""
+
+    def __init__(self):
+        self.state = JointState(name=[JOINT_NAME], position=[0.0], velocity=[0.0], effort=[0.0])
+        self.te = Float64()
+        self.clock = Clock()
+        self._position = self.state.position          # array('d') views: set in place
+        self._velocity = self.state.velocity
+        self._effort = self.state.effort
+
+    def fill(self, ns, x, v, u):
+        """Set every message to state ``(x, v)`` at ``ns`` after force ``u`` (see module doc)."""
+        sec, nanosec = divmod(ns, _NS)
+        stamp = self.state.header.stamp
+        stamp.sec = sec
+        stamp.nanosec = nanosec
+        clock = self.clock.clock
+        clock.sec = sec
+        clock.nanosec = nanosec
+        self._position[0] = x
+        self._velocity[0] = v
+        self._effort[0] = u
+        self.te.data = x
+
+
+class ForceMessage:
+    """Pre-built ``/gear/feedback_force`` message."""
+
+    def __init__(self):
+        self.msg = JointState(name=[JOINT_NAME], position=[0.0], velocity=[0.0], effort=[0.0])
+        self._position = self.msg.position
+        self._velocity = self.msg.velocity
+        self._effort = self.msg.effort
+
+    def fill(self, ns, u, x_delayed, v_delayed):
+        """Set the force ``u`` valid from ``ns`` and the delayed measurements behind it."""
+        stamp = self.msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(ns, _NS)
+        self._effort[0] = u
+        self._position[0] = x_delayed
+        self._velocity[0] = v_delayed
+        return self.msg
+
+
+def _first(values):
+    if len(values) == 0:
+        return math.nan
+    return float(values[0])
+
+
+def state_from_msg(msg):
+    """Return ``(ns, x, v, u_previous)`` of a state message, or None if x or v is missing/NaN."""
+    x = _first(msg.position)
+    v = _first(msg.velocity)
+    if not (math.isfinite(x) and math.isfinite(v)):
+        return None
+    return ns_of(msg.header.stamp), x, v, _first(msg.effort)
+
+
+def force_from_msg(msg):
+    """Return ``(ns, u)`` of a force message, or None if the effort is missing or not finite."""
+    u = _first(msg.effort)
+    if not math.isfinite(u):
+        return None
+    return ns_of(msg.header.stamp), u
+
+
+def diagnostics(ns, name, level, message, values, hardware_id='gear_ros'):
+    """Return a ``DiagnosticArray`` with one status stamped ``ns`` (sim time)."""
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    set_stamp(array.header.stamp, max(0, ns))
+    return array
+
+
+def _text(value):
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)

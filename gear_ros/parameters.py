@@ -1,0 +1,144 @@
+"""
+ParamGate: ROS parameters declared from params dataclasses, validated before they apply.
+
+Every field of each dataclass becomes a ROS parameter whose descriptor comes from the field
+metadata (``doc`` and ``unit`` -> description, ``bounds`` -> ``FloatingPointRange``,
+``read_only``, ``choices`` -> ``additional_constraints``). rclpy checks read-only, type and range
+before the callbacks run; ``on_set`` then validates the whole candidate snapshot (cross-field
+rules, NaN/inf, choices) and ``post_set`` swaps in the new frozen snapshot, so a rejected set
+changes nothing. Nodes read ``gate.snapshot`` (never ``get_parameter()``) and compare
+``gate.version`` at their step boundary.
+"""
+from dataclasses import field, fields, replace
+import math
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+
+
+def param(default, doc, unit='', bounds=None, read_only=False, choices=None):
+    """Return a dataclass field carrying ParamGate metadata (like ``core.params``)."""
+    return field(default=default, metadata={
+        'doc': doc, 'unit': unit, 'bounds': bounds, 'read_only': read_only,
+        'choices': choices})
+
+
+def check_fields(params):
+    """Return problems with types, finiteness, ``bounds`` and ``choices`` of ``params``."""
+    errors = []
+    for f in fields(params):
+        value = getattr(params, f.name)
+        kind = type(f.default)
+        choices = f.metadata.get('choices')
+        if kind is bool or kind is str:
+            if not isinstance(value, kind):
+                errors.append(f'{f.name} must be a {kind.__name__}, got {value!r}')
+            elif choices and value not in choices:
+                errors.append(f'{f.name}={value!r} is not one of {", ".join(choices)}')
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            errors.append(f'{f.name} must be a number, got {value!r}')
+        elif not math.isfinite(value):
+            errors.append(f'{f.name} must be finite, got {value!r}')
+        elif f.metadata.get('bounds'):
+            lo, hi = f.metadata['bounds']
+            if not lo <= value <= hi:
+                errors.append(f'{f.name}={value!r} is outside [{lo:g}, {hi:g}]')
+    return errors
+
+
+def describe(f, read_only=None):
+    """Return the ``ParameterDescriptor`` of dataclass field ``f`` (``read_only`` overrides)."""
+    m = dict(f.metadata)
+    if read_only is not None:
+        m['read_only'] = read_only
+    unit = m.get('unit') or ''
+    text = m.get('doc', '') + (f' [{unit}]' if unit else '')
+    d = ParameterDescriptor(description=text, read_only=bool(m.get('read_only')))
+    bounds = m.get('bounds')
+    if bounds and isinstance(f.default, float):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+    elif bounds and isinstance(f.default, int) and not isinstance(f.default, bool):
+        d.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]),
+                                        step=1)]
+    if m.get('choices'):
+        d.additional_constraints = 'one of: ' + ', '.join(m['choices'])
+    if m.get('read_only'):
+        d.additional_constraints = (d.additional_constraints + '; ' if
+                                    d.additional_constraints else '') + 'set at startup only'
+    return d
+
+
+class ParamGate:
+    """
+    Declare params dataclasses on a node; validate in on_set, swap snapshots in post_set.
+
+    ``groups`` maps a group key to a dataclass, or to ``(dataclass, names)`` to declare only
+    some fields (the others keep their defaults), e.g. the controller's ``d1`` and ``dt``.
+    ``validate(snapshot) -> list of str`` sees the whole candidate ``{key: instance}``.
+    ``on_change(snapshot, names)`` runs after a successful change of our parameters.
+    ``read_only`` names parameters to declare read-only whatever their metadata says.
+    """
+
+    def __init__(self, node, groups, validate, on_change=None, read_only=()):
+        self._validate = validate
+        self._on_change = on_change
+        self._owner = {}                                  # parameter name -> group key
+        snapshot = {}
+        for key, spec in groups.items():
+            cls, names = spec if isinstance(spec, tuple) else (spec, None)
+            values = {}
+            for f in fields(cls):
+                if names is not None and f.name not in names:
+                    continue
+                if f.name in self._owner:
+                    raise ValueError(f'parameter {f.name} is declared by two groups')
+                self._owner[f.name] = key
+                descriptor = describe(f, True if f.name in read_only else None)
+                values[f.name] = node.declare_parameter(f.name, f.default, descriptor).value
+            snapshot[key] = cls(**values)
+        errors = validate(snapshot)
+        if errors:                                        # fail fast at startup
+            raise ValueError('invalid parameters: ' + '; '.join(errors))
+        self.snapshot = snapshot
+        self.version = 0
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_post_set)
+
+    @property
+    def names(self):
+        """Names of the parameters this gate owns."""
+        return sorted(self._owner)
+
+    def _candidate(self, changed):
+        updates = {}
+        for p in changed:
+            key = self._owner.get(p.name)
+            if key is not None:                           # never reject names we don't own
+                updates.setdefault(key, {})[p.name] = p.value
+        if not updates:
+            return None
+        snapshot = dict(self.snapshot)
+        for key, values in updates.items():
+            snapshot[key] = replace(snapshot[key], **values)
+        return snapshot
+
+    def _on_set(self, changed):
+        candidate = self._candidate(changed)
+        if candidate is None:
+            return SetParametersResult(successful=True)
+        try:
+            errors = self._validate(candidate)
+        except (TypeError, ValueError) as exc:           # e.g. NaN reaching a computation
+            errors = [str(exc)]
+        return SetParametersResult(successful=not errors, reason='; '.join(errors))
+
+    def _on_post_set(self, changed):
+        candidate = self._candidate(changed)
+        if candidate is None:
+            return
+        self.snapshot = candidate                         # swap first, then bump the version
+        self.version += 1
+        if self._on_change is not None:
+            self._on_change(candidate, sorted(p.name for p in changed if p.name in self._owner))

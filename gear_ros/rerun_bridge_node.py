@@ -1,0 +1,136 @@
+"""
+Rerun bridge node: live gear topics and parameter changes -> :class:`RerunSink`.
+
+``ros2 run gear_ros rerun_bridge [--save FILE.rrd | --connect URL | --spawn] [--ros-args ...]``
+(default ``--save out/gear.rrd``). The file gets its footer on Ctrl-C and SIGTERM.
+"""
+import argparse
+from pathlib import Path
+import sys
+import time
+
+from gear_ros import conversions, rosenv, topics
+from gear_ros.qos import GEAR_QOS
+from gear_ros.rerun_sink import close_recording, open_recording, parameter_event_values, RerunSink
+from rcl_interfaces.msg import ParameterEvent
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
+from rclpy.utilities import remove_ros_args
+
+DEFAULT_SAVE = 'out/gear.rrd'
+# GEAR_QOS with a deep reader queue: the bridge only watches, and a short stall (a flush, the
+# GIL) must not cost samples (depth 10 lost ~9% of a lockstep run here).
+BRIDGE_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=2000,
+                        reliability=GEAR_QOS.reliability, durability=GEAR_QOS.durability)
+
+
+class RerunBridgeNode(Node):
+    """Subscribe to the gear state, the commanded force and ``/parameter_events``."""
+
+    def __init__(self, rec, plant=None, ctrl=None, flush_interval_s=0.05, batch_size=500,
+                 phase_interval_s=0.2, **kwargs):
+        super().__init__('gear_rerun_bridge', **kwargs)
+        self._sink = RerunSink(rec, plant, ctrl, flush_interval_s=flush_interval_s,
+                               batch_size=batch_size, phase_interval_s=phase_interval_s,
+                               phase_max_per_batch=1, phase_points=1000)
+        self.dropped = 0                     # messages without a finite x, x' (or u)
+        self._state_sub = self.create_subscription(
+            conversions.STATE_MSG, topics.STATE, self._on_state, BRIDGE_QOS)
+        self._force_sub = self.create_subscription(
+            conversions.FORCE_MSG, topics.FEEDBACK_FORCE, self._on_force, BRIDGE_QOS)
+        self._param_sub = self.create_subscription(
+            ParameterEvent, topics.PARAMETER_EVENTS, self._on_parameters,
+            qos_profile_parameter_events)
+        self._timer = self.create_timer(flush_interval_s, self._sink.flush_if_due)
+        self._closed = False
+
+    @property
+    def sink(self):
+        """Return the :class:`RerunSink` fed by this node."""
+        return self._sink
+
+    def _on_state(self, msg):
+        state = conversions.state_from_msg(msg)
+        if state is None:
+            self.dropped += 1
+            return
+        self._sink.add_sample(*state, time.time_ns())
+
+    def _on_force(self, msg):
+        force = conversions.force_from_msg(msg)
+        if force is None:
+            self.dropped += 1
+            return
+        self._sink.add_force(*force, time.time_ns())
+
+    def _on_parameters(self, msg):
+        node, values = parameter_event_values(msg)
+        if node != self.get_fully_qualified_name() and values:
+            self._sink.update_params(values, source=node)
+
+    def close(self):
+        """Log everything still buffered (the recording itself belongs to the caller)."""
+        if not self._closed:
+            self._closed = True
+            self._sink.flush()
+
+    def destroy_node(self):
+        """Flush the sink, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def build_parser():
+    """Return the parser for the options before ``--ros-args``."""
+    parser = argparse.ArgumentParser(
+        prog='rerun_bridge', description='Show the live gear run in Rerun.')
+    parser.add_argument('--save', metavar='FILE.rrd',
+                        help=f'write an .rrd file (default {DEFAULT_SAVE} if no other sink)')
+    parser.add_argument('--connect', metavar='URL',
+                        help='stream to a viewer, e.g. rerun+http://127.0.0.1:9876/proxy')
+    parser.add_argument('--spawn', action='store_true', help='start a native viewer')
+    parser.add_argument('--scenario', help='initial parameters until /parameter_events say '
+                        'otherwise (name or YAML file; default: the study baseline)')
+    return parser
+
+
+def main(args=None):
+    """Run the bridge until Ctrl-C or SIGTERM, then close the recording."""
+    argv = list(sys.argv if args is None else args)
+    parser = build_parser()
+    opts = parser.parse_args(remove_ros_args(argv)[1:])
+    save = opts.save
+    if not (save or opts.connect or opts.spawn):
+        save = DEFAULT_SAVE
+    if save:
+        if Path(save).suffix != '.rrd':
+            parser.error(f'--save {save}: the file name must end in .rrd')
+        Path(save).parent.mkdir(parents=True, exist_ok=True)
+    plant = ctrl = None
+    if opts.scenario:
+        from gear_ros.core import load_scenario
+        try:
+            plant, ctrl = load_scenario(opts.scenario)
+        except (ValueError, OSError) as exc:
+            parser.error(f'--scenario {opts.scenario}: {exc}')
+    try:
+        rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn)
+    except ValueError as exc:
+        parser.error(str(exc))
+    rosenv.apply_defaults()
+    rclpy.init(args=argv)
+    node = RerunBridgeNode(rec, plant, ctrl)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        close_recording(rec)
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

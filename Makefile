@@ -14,6 +14,8 @@ setup: $(STAMP)
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	test -x $(PY) || python3 -m venv $(VENV)
+	# A current pip first: the bundled one would fall back to `setup.py develop` (no PEP 660).
+	$(PY) -m pip install --quiet --disable-pip-version-check pip==26.3
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(PY) -m gear_ros.ament_layout

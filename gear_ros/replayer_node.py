@@ -143,7 +143,9 @@ class ReplayerNode(Node):
         """Sleep until ``target_ns`` (monotonic), publishing due clock ticks; return next_tick."""
         while not self._stop.is_set():
             now = time.monotonic_ns()
-            if period_ns and next_tick <= now:
+            # Ticks only up to the message waited for: after a stall, /clock must not run ahead
+            # of the data (or past the end of the bag).
+            if period_ns and next_tick <= now and next_tick <= target_ns:
                 self._publish_clock(self._start_ns + (next_tick - wall0) * self.rate)
                 next_tick += period_ns
                 continue

@@ -141,7 +141,8 @@ def test_replay_loop(ros_context, tmp_path):
     rep = ReplayerNode(str(path), rate=4.0, loop=True, topic_names=['/gear/state'],
                        publish_clock=False, context=ros_context)
     try:
-        _play(ros_context, rep, sink, lambda: rep.passes >= 2, timeout=20.0)
+        _play(ros_context, rep, sink, lambda: rep.passes >= 2 and len(sink.state) >= 2 * N,
+              timeout=20.0)
         rep.stop()
         assert rep.passes >= 2 and rep.finished.is_set()
     finally:

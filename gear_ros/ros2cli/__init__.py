@@ -5,8 +5,9 @@ The real ros2cli, launch and rosbag2 have no PyPI wheels, so this package provid
 gear_ros users need (``run``, ``param``, ``topic``, ``node``, ``pkg``, ``bag``) with the
 argument names, messages and exit codes of ros2cli Jazzy: argparse errors exit 2, a failed
 verb prints one line to stderr and exits 1 (ros2cli returns the message to ``sys.exit``).
-Ctrl-C ends a spinning verb (echo, hz, pub) cleanly with 0; a KeyboardInterrupt anywhere else
-exits 2 (``signal.SIGINT``, as ros2cli's ``main``).
+Ctrl-C ends any verb, spinning ones (echo, hz, pub) included, with exit code 2
+(``signal.SIGINT``: ros2cli's ``main`` turns the KeyboardInterrupt into it, and its echo and hz
+do not catch it either); ``ros2 run`` and ``ros2 bag`` exit as the node they run does.
 There is no daemon: ``--no-daemon`` is accepted and every verb discovers the graph directly.
 Only the selected command's module is imported, so ``ros2 run`` never loads rclpy.
 """

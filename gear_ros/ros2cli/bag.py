@@ -76,6 +76,10 @@ def add_arguments(parser):
     sub.add_argument('--clock', type=base.positive_float, nargs='?', const=40, default=0,
                      help='Publish to /clock at a specific frequency in Hz, to act as a ROS '
                           'Time Source. Value must be positive. Defaults to not publishing.')
+    sub.add_argument('-d', '--delay', type=base.non_negative_float, default=None,
+                     help='Sleep duration before play, in seconds. Negative durations invalid. '
+                          '(gear_ros: once, not before each loop; default 0.5 s, so that '
+                          'subscribers have time to match without a daemon)')
     sub.set_defaults(_verb_main=_play)
 
     sub = verbs.add_parser('info', help='Print information about a bag to the screen')
@@ -250,6 +254,8 @@ def play_argv(args, mcap_path):
         argv += ['--clock', repr(float(args.clock))]
     else:                       # rosbag2 publishes no /clock unless asked
         argv.append('--no-clock')
+    if getattr(args, 'delay', None) is not None:
+        argv += ['--delay', repr(args.delay)]
     return argv
 
 

@@ -3,14 +3,23 @@ Recorder throughput from live topics: offered rate vs recorded rate and drops (t
 
 For each offered rate a fresh recorder process (``python -m gear_ros.recorder_node``) and a
 publisher process (this script with ``--publish``) run in their own LOCALHOST domain. The
-publisher floods ``sensor_msgs/JointState`` (reliable, keep-last 1000, a sequence number in
-``header.stamp.sec``) at the rate for ``--seconds``; then the recorder is stopped with SIGINT and
-the file is counted with the mcap reader. Drops = sent - recorded (by sequence number).
-``rec us/msg``: recorder process CPU (all its threads, start-up and idle included) per message
-recorded; ``pub us/msg``: the same for the publisher; ``load``: 1-min load average (the machine
-is shared: drops track other load).
+publisher floods ``sensor_msgs/JointState`` (reliable, keep-last ``--pub-depth``, default 1000 as
+``GEAR_QOS``; a sequence number in ``header.stamp.sec``) at the rate for ``--seconds``; then the
+recorder is stopped with SIGINT and the file is counted with the mcap reader. Drops = sent -
+recorded (by sequence number). ``rec us/msg``: recorder process CPU (all its threads) while the
+publisher runs, per message recorded (start-up excluded); ``pub us/msg``: publisher process CPU
+(start-up included) per message sent; ``load``: 1-min load average (the machine is shared:
+drops track other load).
 
-Run: ``.venv/bin/python bench/bench_recorder.py [--rates 5000 10000 20000 40000] [--seconds 3]``.
+A reliable writer can repair a lost sample only while it still holds it: with keep-last 1000 at
+20k/s that is 50 ms, so on a loaded machine some drops are the middleware's (a receive thread
+descheduled for longer), not the recorder's. ``--pub-depth 20000`` removes that limit and shows
+the recorder's own. ``--baseline FILE`` also runs another recorder script (e.g. an older
+``recorder_node.py``) at each rate, alternating with the current one, so both are measured under
+the same load.
+
+Run: ``.venv/bin/python bench/bench_recorder.py [--rates 5000 10000 20000 40000] [--seconds 3]
+[--pub-depth N] [--baseline FILE] [--repeat N]``.
 """
 import argparse
 import os
@@ -26,7 +35,7 @@ PY = sys.executable
 TOPIC = '/bench/state'
 
 
-def publish(rate, seconds, wait_s):
+def publish(rate, seconds, wait_s, depth=1000):
     """Be the publisher process: wait for the recorder, flood at ``rate``, print the count."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -35,7 +44,7 @@ def publish(rate, seconds, wait_s):
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
     pub = node.create_publisher(JointState, TOPIC, QoSProfile(
-        depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        depth=depth, reliability=ReliabilityPolicy.RELIABLE))
     template = bytearray(serialize_message(JointState(
         name=['gear_mesh'], position=[0.1], velocity=[0.2], effort=[0.3])))
     deadline = time.monotonic() + wait_s
@@ -79,24 +88,27 @@ def count_file(path):
     return seqs, span
 
 
-def run_rate(rate, seconds, workdir, depth=None):
-    """Run one recorder + publisher pair; return a result row."""
+def run_rate(rate, seconds, workdir, depth=None, pub_depth=1000, recorder=None):
+    """Run one recorder (``recorder``: a script, default the module) + publisher; return a row."""
     import domain_coordinator
     from gear_ros.rosenv import ros_env
-    out = Path(workdir) / f'bench_{rate}_{depth}.mcap'
+    tag = 'current' if recorder is None else Path(recorder).stem
+    out = Path(workdir) / f'bench_{tag}_{rate}_{depth}.mcap'
     out.unlink(missing_ok=True)
+    cmd = [PY] + (['-m', 'gear_ros.recorder_node'] if recorder is None else [str(recorder)])
     with domain_coordinator.domain_id() as domain_id:
         env = ros_env(domain_id=domain_id)
         rec = subprocess.Popen(
-            [PY, '-m', 'gear_ros.recorder_node', '-o', str(out), '--topics', TOPIC]
+            cmd + ['-o', str(out), '--topics', TOPIC]
             + ([] if depth is None else ['--depth', str(depth)]),
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
-            cpu0 = _children_cpu()
+            cpu0, rec0 = _children_cpu(), _process_cpu(rec.pid)
             pub = subprocess.run(
-                [PY, __file__, '--publish', str(rate), '--seconds', str(seconds)],
+                [PY, __file__, '--publish', str(rate), '--seconds', str(seconds),
+                 '--pub-depth', str(pub_depth)],
                 env=env, capture_output=True, text=True, timeout=seconds * 4 + 60)
-            cpu1 = _children_cpu()
+            cpu1, rec_cpu = _children_cpu(), _process_cpu(rec.pid) - rec0
             time.sleep(1.0)
         finally:
             rec.send_signal(signal.SIGINT)
@@ -105,7 +117,6 @@ def run_rate(rate, seconds, workdir, depth=None):
             except subprocess.TimeoutExpired:
                 rec.kill()
                 log, _ = rec.communicate()
-    rec_cpu = _children_cpu() - cpu1
     line = next((ln for ln in pub.stdout.splitlines() if ln.startswith('SENT')), None)
     if line is None or rec.returncode != 0:
         raise RuntimeError(f'rate {rate}: publisher said {pub.stdout!r} {pub.stderr[-500:]!r}; '
@@ -125,28 +136,47 @@ def _children_cpu():
     return usage.children_user + usage.children_system
 
 
+def _process_cpu(pid):
+    """Return the CPU seconds (user + system, all threads) of a running process."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def main(argv=None):
     """Run the table (or, with ``--publish``, be the publisher process)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=int, nargs='+', default=[5000, 10000, 20000, 30000])
     parser.add_argument('--seconds', type=float, default=3.0)
     parser.add_argument('--depth', type=int, help='recorder --depth (default: its own)')
+    parser.add_argument('--pub-depth', type=int, default=1000, metavar='N',
+                        help='publisher keep-last depth (default 1000, as GEAR_QOS)')
+    parser.add_argument('--baseline', type=Path, metavar='FILE',
+                        help='also run this recorder script at each rate (alternating)')
+    parser.add_argument('--repeat', type=int, default=1, metavar='N',
+                        help='run the rates N times (default 1)')
     parser.add_argument('--keep', metavar='DIR', help='write the MCAP files to DIR and keep them')
     parser.add_argument('--publish', type=int, metavar='RATE', help=argparse.SUPPRESS)
     opts = parser.parse_args(argv)
     if opts.publish:
-        return publish(opts.publish, opts.seconds, wait_s=30.0)
-    print(f'{"target/s":>9} {"offered/s":>10} {"sent":>8} {"recorded":>9} {"recorded/s":>11} '
-          f'{"drops":>7} {"drop %":>7} {"MB":>6} {"rec us/msg":>10} {"pub us/msg":>10}  load')
+        return publish(opts.publish, opts.seconds, wait_s=30.0, depth=opts.pub_depth)
+    if opts.baseline is not None and not opts.baseline.is_file():
+        parser.error(f'--baseline {opts.baseline}: no such file')
+    recorders = [('current', None)] + ([('baseline', opts.baseline)] if opts.baseline else [])
+    print(f'{"recorder":>9} {"target/s":>9} {"offered/s":>10} {"sent":>8} {"recorded":>9} '
+          f'{"recorded/s":>11} {"drops":>7} {"drop %":>7} {"MB":>6} {"rec us/msg":>10} '
+          f'{"pub us/msg":>10}  load')
     with tempfile.TemporaryDirectory() as tmp:
         workdir = opts.keep or tmp
-        for rate in opts.rates:
-            r = run_rate(rate, opts.seconds, workdir, opts.depth)
-            print(f'{r["target"]:>9} {r["offered"]:>10.0f} {r["sent"]:>8} {r["recorded"]:>9} '
-                  f'{r["recorded_rate"]:>11.0f} {r["drops"]:>7} '
-                  f'{100.0 * r["drops"] / max(r["sent"], 1):>7.2f} {r["mb"]:>6.1f} '
-                  f'{r["rec_us"]:>10.1f} {r["pub_us"]:>10.1f}  {os.getloadavg()[0]:.1f}',
-                  flush=True)
+        for _ in range(opts.repeat):
+            for rate in opts.rates:
+                for label, script in recorders:
+                    r = run_rate(rate, opts.seconds, workdir, opts.depth, opts.pub_depth, script)
+                    print(f'{label:>9} {r["target"]:>9} {r["offered"]:>10.0f} {r["sent"]:>8} '
+                          f'{r["recorded"]:>9} {r["recorded_rate"]:>11.0f} {r["drops"]:>7} '
+                          f'{100.0 * r["drops"] / max(r["sent"], 1):>7.2f} {r["mb"]:>6.1f} '
+                          f'{r["rec_us"]:>10.1f} {r["pub_us"]:>10.1f}  '
+                          f'{os.getloadavg()[0]:.1f}', flush=True)
     return 0
 
 

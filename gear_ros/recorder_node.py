@@ -5,8 +5,22 @@ Subscriptions are raw, so the CDR bytes from the wire are stored unchanged; the 
 (schemas, QoS metadata, chunks, crash safety) is :class:`gear_ros.bag_io.Ros2McapWriter`'s.
 Each topic is subscribed once a publisher appears (the graph is polled), with a QoS the
 publishers can match: reliable only if every publisher offers reliable, transient-local only if
-every one offers it, and a deep keep-last queue so bursts are not dropped. The publishers'
-offered QoS is stored in the channel metadata, as rosbag2 does.
+every one offers it. A reliable topic is kept in full (``KEEP_ALL``): the recorder never
+overwrites a message it has not written; when its queue is full (Fast DDS: 5000 samples) the
+publisher keeps and resends what was not acknowledged, as far as its own history reaches. A
+best-effort topic gets a keep-last queue of ``--depth``. The publishers' offered QoS is stored in
+the channel metadata, as rosbag2 does.
+
+Taking: the recorded subscriptions are not served by the executor. A taker thread waits on them
+alone (the wait releases the GIL), takes everything queued and writes it; after a short take it
+pauses ``BATCH_S`` so that messages come in batches rather than one wake-up each (at 20k msg/s
+the recorder needs about 0.4-0.55 cores instead of 0.63; the subscriptions have no QoS-event
+handlers, whose waitables kept a ``SingleThreadedExecutor`` spinning). The main thread spins the
+node (graph polling, parameter services) and handles signals; start-up objects are frozen out of
+the cyclic garbage collector (``gc.freeze``), whose full collections stalled the taker 20-90 ms.
+What is left is the middleware's: a sample lost on the way (a receive thread descheduled on a
+loaded machine) is resent only while the publisher still holds it, e.g. 50 ms for keep-last
+1000 at 20k msg/s (``bench/bench_recorder.py --pub-depth``).
 
 Time: the log time of a message is the wall clock (``time.time_ns()``, ns since the Unix
 epoch) when the recorder takes it from the middleware, as ``ros2 bag record`` does without
@@ -24,22 +38,29 @@ The file is finished on Ctrl-C, SIGTERM and in :meth:`RecorderNode.destroy_node`
 SIGKILL or power loss at most the last ``--chunk-seconds`` are lost: ``gear-ros recover``.
 """
 import argparse
+import contextlib
+import gc
 import importlib
 import signal
 import sys
+import threading
 import time
 
 from gear_ros import bag_io, rosenv, topics
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-DEFAULT_DEPTH = 1000      # subscription queue per topic (bursts at 20k msg/s)
-DRAIN_MAX = 500           # messages taken per callback before yielding to other entities
+DEFAULT_DEPTH = 5000      # queue per best-effort topic (Fast DDS caps a reader queue at 5000)
+DRAIN_MAX = 500           # messages taken from one topic before the others get their turn
+WAIT_S = 0.05             # longest wait of the taker (new topics, stop, closing idle chunks)
+BATCH_S = 0.005           # pause after a short take: messages gather instead of waking per one
 
 
 def message_class(type_name):
@@ -70,13 +91,17 @@ def qos_to_dict(qos):
 
 
 def subscription_qos(offered, depth=DEFAULT_DEPTH):
-    """Return a QoS that matches every offered profile (rclpy ``QoSProfile`` list)."""
+    """
+    Return a QoS that matches every offered profile (rclpy ``QoSProfile`` list).
+
+    Reliable: keep all (flow control with the publishers); best effort: keep the last ``depth``.
+    """
     reliable = bool(offered) and all(
         q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = bool(offered) and all(
         q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -96,17 +121,35 @@ class RecorderNode(Node):
         self._wanted = [] if all_topics else [self.resolve_topic_name(t) for t in wanted]
         self._depth = depth
         self._writer = bag_io.Ros2McapWriter(output, chunk_seconds=chunk_seconds, fsync=fsync)
+        self._lock = threading.Lock()       # the writer: taker thread vs. add_topic and close
         self.output = output
         self._subs = {}           # topic -> subscription
+        self._taken = ()          # (subscription, topic, class): the taker's, replaced whole
         self._skipped = set()     # topics that cannot be recorded (warned once)
         self._mismatch = set()    # topics with a publisher our QoS does not match (warned once)
+        self._stopping = threading.Event()
+        self.failure = None       # why the taker stopped early (an exception), else None
         steady = Clock(clock_type=ClockType.STEADY_TIME)    # runs even when /clock is paused
         self._poll_timer = self.create_timer(poll_period, self._discover, clock=steady)
-        self._flush_timer = self.create_timer(min(0.1, chunk_seconds / 4.0), self._on_flush,
-                                              clock=steady)
         what = 'all topics' if all_topics else ', '.join(self._wanted)
         self.get_logger().info(f'recording {what} to {output}')
         self._discover()
+        self._taker = threading.Thread(target=self._take_loop, name='gear_recorder_taker',
+                                       daemon=True)
+        self._taker.start()
+
+    @property
+    def subscriptions(self):
+        """Yield the subscriptions for executors: not the recorded ones (the taker's)."""
+        taken = {entry[0] for entry in getattr(self, '_taken', ())}
+        for sub in super().subscriptions:
+            if sub not in taken:
+                yield sub
+
+    @property
+    def recording(self):
+        """Return True until the file is closed or the taker thread failed."""
+        return self._taker.is_alive() and not self._writer.closed
 
     @property
     def counts(self):
@@ -147,56 +190,104 @@ class RecorderNode(Node):
             msg_type = message_class(type_name)
             offered = [info.qos_profile for info in infos if info.topic_type == type_name]
             hashes = {str(i.topic_type_hash) for i in infos if i.topic_type == type_name}
-            self._writer.add_topic(name, type_name, [qos_to_dict(q) for q in offered],
-                                   hashes.pop() if len(hashes) == 1 else None)
+            with self._lock:
+                self._writer.add_topic(name, type_name, [qos_to_dict(q) for q in offered],
+                                       hashes.pop() if len(hashes) == 1 else None)
         except (ValueError, FileNotFoundError) as exc:
             log.warning(f'not recording {name}: {exc}')
             self._skipped.add(name)
             return
         qos = subscription_qos(offered, self._depth)
-        holder = []
-        self._subs[name] = holder
-        holder.append(self.create_subscription(
-            msg_type, name, self._make_callback(name, msg_type, holder), qos, raw=True))
+        # no QoS-event handlers: their waitables kept an executor awake; _check_match warns
+        sub = self.create_subscription(
+            msg_type, name, _taken_by_the_taker, qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._subs[name] = sub
+        self._taken = self._taken + ((sub, name, msg_type),)
+        history = 'keep all' if qos.history == HistoryPolicy.KEEP_ALL else f'depth {qos.depth}'
         log.info(f'subscribed to {name} ({type_name}, {qos.reliability.name.lower()}, '
-                 f'{qos.durability.name.lower()})')
+                 f'{qos.durability.name.lower()}, {history})')
 
-    def _make_callback(self, name, msg_type, holder):
+    def _take_loop(self):
+        """Taker thread: wait on the recorded subscriptions only; take and write all queued."""
+        try:
+            wait_set, size = None, 0
+            while not self._stopping.is_set():
+                taken = self._taken
+                if not taken:
+                    self._stopping.wait(WAIT_S)
+                    continue
+                with contextlib.ExitStack() as stack:
+                    stack.enter_context(self.context.handle)
+                    for sub, _, _ in taken:
+                        stack.enter_context(sub.handle)
+                    if size != len(taken):
+                        size = len(taken)
+                        wait_set = _rclpy.WaitSet(size, 0, 0, 0, 0, 0, self.context.handle)
+                    wait_set.clear_entities()
+                    for sub, _, _ in taken:
+                        wait_set.add_subscription(sub.handle)
+                    wait_set.wait(int(WAIT_S * 1e9))          # the GIL is released meanwhile
+                    ready = wait_set.get_ready_entities('subscription')
+                full = False
+                for sub, name, msg_type in taken:
+                    if sub.handle.pointer in ready:
+                        full |= self._drain(sub, name, msg_type) == DRAIN_MAX
+                with self._lock:
+                    if not self._writer.closed:
+                        self._writer.maybe_flush(time.time_ns())
+                if ready and not full:
+                    self._stopping.wait(BATCH_S)
+        except Exception as exc:  # noqa: B902 - any failure ends recording: report it
+            if self.context.ok() and not self._stopping.is_set():
+                self.failure = exc
+                self.get_logger().error(f'recording stopped: {type(exc).__name__}: {exc}')
+
+    def _drain(self, sub, name, msg_type):
+        """Take and write up to ``DRAIN_MAX`` queued messages of one topic; return the count."""
         write = self._writer.write
         time_ns = time.time_ns
-
-        def on_message(data, info):
-            write(name, data, time_ns(), info['source_timestamp'] or None)
-            handle = holder[0].handle           # drain what else is queued, in one go
-            with handle:
-                for _ in range(DRAIN_MAX):
-                    taken = handle.take_message(msg_type, True)
-                    if taken is None:
-                        break
-                    data, info = taken
-                    write(name, data, time_ns(), info['source_timestamp'] or None)
-        return on_message
+        handle = sub.handle
+        with self._lock, handle:
+            if self._writer.closed:
+                return 0
+            for count in range(DRAIN_MAX):
+                taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    return count
+                write(name, taken[0], time_ns(), taken[1]['source_timestamp'] or None)
+        return DRAIN_MAX
 
     def _check_match(self, name, infos):
         if name in self._mismatch:
             return
-        sub = self._subs[name][0]
-        if (sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and any(
+        qos = self._subs[name].qos_profile
+        if (qos.reliability == ReliabilityPolicy.RELIABLE and any(
                 i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)):
-            self._mismatch.add(name)
-            self.get_logger().warning(
-                f'a best-effort publisher appeared on {name}, which is recorded reliable: '
-                'its messages are not recorded (restart the recorder to include it)')
-
-    def _on_flush(self):
-        if not self._writer.closed:
-            self._writer.maybe_flush(time.time_ns())
+            what = 'a best-effort publisher appeared on {}, which is recorded reliable'
+        elif (qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and any(
+                i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in infos)):
+            what = 'a volatile publisher appeared on {}, which is recorded transient-local'
+        else:
+            return
+        self._mismatch.add(name)
+        self.get_logger().warning(what.format(name) + ': its messages are not recorded '
+                                  '(restart the recorder to include it)')
 
     def close(self):
-        """Finish the MCAP file and log the message counts (idempotent)."""
+        """Stop taking, write what is still queued, finish the file and log counts (idempotent)."""
+        self._stopping.set()
+        if self._taker.is_alive() and self._taker is not threading.current_thread():
+            self._taker.join()
         if self._writer.closed:
             return
-        self._writer.close()
+        if self.failure is None:
+            for sub, name, msg_type in self._taken:
+                with contextlib.suppress(Exception):      # a shut-down context: nothing left
+                    while self._drain(sub, name, msg_type) == DRAIN_MAX:
+                        pass
+        with self._lock:
+            self._writer.close()
         counts = self._writer.counts
         detail = ', '.join(f'{t}: {n}' for t, n in sorted(counts.items())) or 'none'
         self.get_logger().info(
@@ -210,6 +301,10 @@ class RecorderNode(Node):
         """Finish the file, then destroy the node."""
         self.close()
         return super().destroy_node()
+
+
+def _taken_by_the_taker(msg):
+    raise RuntimeError('recorded subscriptions are taken by the recorder thread, not an executor')
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -230,8 +325,9 @@ def build_parser(prog='recorder'):
                         help='close a chunk after S seconds of log time (default 1.0): '
                              'the most a crash can lose')
     parser.add_argument('--depth', type=int, default=DEFAULT_DEPTH, metavar='N',
-                        help=f'subscription queue per topic (default {DEFAULT_DEPTH}): how many '
-                             'messages a stalled recorder can hold before it drops')
+                        help=f'queue per best-effort topic (default {DEFAULT_DEPTH}): how many '
+                             'messages a stalled recorder holds before it drops (reliable '
+                             'topics are kept in full; their publishers resend)')
     parser.add_argument('--fsync', action='store_true',
                         help='sync every closed chunk to the disk (power-loss safety)')
     return parser
@@ -257,7 +353,7 @@ def parse_args(argv, prog='recorder'):
 
 
 def main(args=None):
-    """Run the recorder until Ctrl-C or SIGTERM; return the exit code."""
+    """Run the recorder until Ctrl-C or SIGTERM; return the exit code (1: recording failed)."""
     argv = list(sys.argv if args is None else args)
     rosenv.apply_defaults()
     opts = parse_args(remove_ros_args(argv)[1:], prog=argv[0].rsplit('/', 1)[-1] or 'recorder')
@@ -277,7 +373,9 @@ def main(args=None):
                             fsync=opts.fsync)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        gc.collect()
+        gc.freeze()                    # start-up objects: out of the full collections' reach
+        while not stop and rclpy.ok() and node.recording:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -287,7 +385,7 @@ def main(args=None):
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    return 0
+    return 1 if node is not None and node.failure is not None else 0
 
 
 if __name__ == '__main__':

@@ -7,14 +7,14 @@ import sys
 import time
 
 from gear_ros import bag_io
-from gear_ros.recorder_node import main, RecorderNode
+from gear_ros.recorder_node import main, RecorderNode, subscription_qos
 from gear_ros.rosenv import ros_env
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter as RclpyParameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -146,6 +146,20 @@ def test_all_topics_found_later_even_with_paused_sim_time(ros_context, tmp_path)
     assert [m.data for m in _read(out)['/custom/signal']] == [0.0, 1.0, 2.0, 3.0, 4.0]
 
 
+def test_subscription_qos_keeps_all_of_reliable_topics():
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    qos = subscription_qos([reliable, latched], depth=77)
+    assert (qos.history, qos.reliability, qos.durability) == (
+        HistoryPolicy.KEEP_ALL, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+    assert subscription_qos([latched]).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    qos = subscription_qos([reliable, best_effort], depth=77)     # one best-effort publisher
+    assert (qos.history, qos.depth, qos.reliability) == (
+        HistoryPolicy.KEEP_LAST, 77, ReliabilityPolicy.BEST_EFFORT)
+
+
 @pytest.mark.parametrize('argv, text', [
     ([], 'the following arguments are required: -o/--output'),
     (['-o', 'x.txt'], 'must end in .mcap'),
@@ -246,3 +260,51 @@ def test_sigkill_then_recover_keeps_complete_chunks(ros_context, domain_id, tmp_
     assert report.messages_kept == in_chunks >= first
     values = [m.data for m in _read(fixed)['/test/seq']]
     assert values == [float(i) for i in range(in_chunks)]
+
+
+def _wait_count(path, n, quiet=5.0, timeout=90.0):
+    """Wait until the file's complete chunks hold ``n`` messages, or stop growing for ``quiet``."""
+    deadline = time.monotonic() + timeout
+    count, changed = -1, time.monotonic()
+    while time.monotonic() < deadline:
+        now = _complete_chunk_messages(path.read_bytes())
+        if now >= n:
+            return now
+        if now != count:
+            count, changed = now, time.monotonic()
+        elif time.monotonic() - changed > quiet:
+            return now
+        time.sleep(0.1)
+    return count
+
+
+def test_burst_is_recorded_completely(ros_context, domain_id, tmp_path):
+    # A reliable publisher bursts N messages as fast as it can; its history holds all of them,
+    # so any loss is the recorder's (a reader queue that overflows, a stalled taker).
+    n = 20000
+    out = tmp_path / 'burst.mcap'
+    node = rclpy.create_node('test_burst_publisher', context=ros_context)
+    pub = node.create_publisher(JointState, '/test/burst', QoSProfile(
+        depth=n, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    proc = _start_recorder(out, domain_id, '/test/burst')
+    try:
+        assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 60.0)
+        msg = JointState(name=['gear_mesh'], position=[0.5], velocity=[0.0], effort=[0.0])
+        for i in range(n):
+            msg.header.stamp.sec = i
+            pub.publish(msg)
+        _wait_count(out, n)
+        proc.send_signal(signal.SIGINT)
+        log, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        node.destroy_node()
+    assert proc.returncode == 0, log
+    seqs = [struct.unpack_from('<i', m.data, 4)[0]
+            for m in bag_io.iter_raw(out, topics=['/test/burst'])]
+    missing = n - len(set(seqs) & set(range(n)))
+    assert missing == 0 and seqs == list(range(n)), f'{missing} of {n} missing; {log[-300:]}'

@@ -1,9 +1,10 @@
 """QoS shared by the plant, controller, recorder and replayer."""
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
-# Loop topics: reliable (lockstep must not lose a command); 1000 deep, so a reader stalled for
-# up to 1 s at 1 kHz (the recorder, the controller filling its delay line) loses nothing.
-GEAR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
+# Loop topics: reliable (lockstep must not lose a command); 4000 deep, so a reader stalled for
+# up to 4 s at 1 kHz loses nothing (lockstep demo: 0 states lost, against 84-1535 at depth
+# 1000). Not above ~5000: a lagging KEEP_ALL recorder would then block the publisher.
+GEAR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=4000,
                       reliability=QoSReliabilityPolicy.RELIABLE,
                       durability=QoSDurabilityPolicy.VOLATILE)
 

@@ -3,9 +3,18 @@ Rerun bridge node: live gear topics and parameter changes -> :class:`RerunSink`.
 
 ``ros2 run gear_ros rerun_bridge [--save FILE.rrd | --connect URL | --spawn] [--ros-args ...]``
 (default ``--save out/gear.rrd``). The file gets its footer on Ctrl-C and SIGTERM.
+
+Spun like the plant and the controller: rclpy's ``EventsExecutor`` from the main thread
+(``GEAR_ROS_EXECUTOR=single``: the default executor), start-up objects frozen out of the garbage
+collector (``gc.freeze``), and SIGINT/SIGTERM only set a flag: with rclpy's own handlers a
+Ctrl-C during a flood sometimes ended in a pybind11 ``RuntimeError`` from ``take_message``
+(a traceback and exit code 1; 1 in 8 tries here, 0 in 12 since).
 """
 import argparse
+import gc
+import os
 from pathlib import Path
+import signal
 import sys
 import time
 
@@ -14,9 +23,11 @@ from gear_ros.qos import GEAR_QOS
 from gear_ros.rerun_sink import close_recording, open_recording, parameter_event_values, RerunSink
 from rcl_interfaces.msg import ParameterEvent
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_SAVE = 'out/gear.rrd'
@@ -120,13 +131,27 @@ def main(args=None):
     except ValueError as exc:
         parser.error(str(exc))
     rosenv.apply_defaults()
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RerunBridgeNode(rec, plant, ctrl)
+    stop = []
+    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    if os.environ.get('GEAR_ROS_EXECUTOR', 'events') == 'events':
+        executor = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    gc.collect()
+    gc.freeze()
     try:
-        rclpy.spin(node)
+        while not stop and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         close_recording(rec)
         rclpy.try_shutdown()

@@ -524,6 +524,17 @@ def run_node(node_cls, args=None, name='node'):
         sys.stderr.write(f'{name}: error: {exc}\n')
         rclpy.try_shutdown()
         return 2
+    spin_until_signal(node)
+    return 0
+
+
+def spin_until_signal(node, on_exit=None):
+    """
+    Spin ``node`` until SIGINT or SIGTERM, then destroy it and shut rclpy down.
+
+    ``on_exit`` runs after ``destroy_node()`` and before the shutdown (e.g. to close a file).
+    See :func:`run_node` for the executor and the ``gc.freeze``.
+    """
     stop = []
     previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
@@ -544,8 +555,9 @@ def run_node(node_cls, args=None, name='node'):
             signal.signal(s, handler)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
+        if on_exit is not None:
+            on_exit()
         rclpy.try_shutdown()
-    return 0
 
 
 def main(args=None):

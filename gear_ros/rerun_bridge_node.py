@@ -11,20 +11,16 @@ Ctrl-C during a flood sometimes ended in a pybind11 ``RuntimeError`` from ``take
 (a traceback and exit code 1; 1 in 8 tries here, 0 in 12 since).
 """
 import argparse
-import gc
-import os
 from pathlib import Path
-import signal
 import sys
 import time
 
 from gear_ros import conversions, rosenv, topics
+from gear_ros.plant_node import spin_until_signal
 from gear_ros.qos import GEAR_QOS
 from gear_ros.rerun_sink import close_recording, open_recording, parameter_event_values, RerunSink
 from rcl_interfaces.msg import ParameterEvent
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -133,28 +129,7 @@ def main(args=None):
     rosenv.apply_defaults()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = RerunBridgeNode(rec, plant, ctrl)
-    stop = []
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    if os.environ.get('GEAR_ROS_EXECUTOR', 'events') == 'events':
-        executor = EventsExecutor(context=node.context)
-    else:
-        executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    gc.collect()
-    gc.freeze()
-    try:
-        while not stop and node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        close_recording(rec)
-        rclpy.try_shutdown()
+    spin_until_signal(node, on_exit=lambda: close_recording(rec))
 
 
 if __name__ == '__main__':

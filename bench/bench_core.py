@@ -10,7 +10,7 @@ Benchmark the numerics core against jitcdde on the same work; print ratio tables
 
 Timings are best of ``--repeats`` with ``time.perf_counter``; the machine is shared, so the
 load average is printed with every table. Targets: <= 0.2 us/step, >= 5x faster than jitcdde's
-integration alone, both sweep directions under 1 s.
+integration alone at equal accuracy, both sweep directions under 1 s.
 """
 import argparse
 import math
@@ -68,15 +68,27 @@ def _jit_run(module, plant, ctrl, times, rtol):
 
 
 def trajectory(module, repeats):
+    """
+    Table (1); return (us/step at dt = 0.01, speed-ups at equal accuracy per jitcdde rtol).
+
+    Equal accuracy: each jitcdde run is set against our fastest run whose error is no larger
+    (dt = 0.01, the issue's step, and dt = 0.04, about jitcdde's error at rtol 1e-8).
+    """
     plant, ctrl = load_scenario('baseline')
     solve(plant, ctrl, periods=1)                                    # warm the cache
-    t_ours, cpu_ours, r = _best(lambda: solve(plant, ctrl, periods=PERIODS), repeats)
-    steps = r.t.size - 1
-    k = np.arange(2000, r.t.size, 100)                               # after t = 20 (> 3 tau)
-    times = k * plant.dt
+    k = np.arange(2000, round(PERIODS * plant.forcing_period / plant.dt) + 1, 100)
+    times = k * plant.dt                                             # every 1.0 from t = 20
     _, t_tight, x_tight = _jit_run(module, plant, ctrl, times, 1e-11)
-    rows = [['ours RK4 dt=0.01', f'{1e6 * t_ours / steps:.3f}', f'{t_ours:.4f}',
-             f'{cpu_ours:.4f}', '-', f'{np.max(np.abs(r.x[k] - x_tight)):.1e}', '1.0']]
+    ours, rows = [], []
+    for dt in (0.01, 0.04):
+        coarse = with_updates(plant, dt=dt)
+        t_run, cpu, r = _best(lambda: solve(coarse, ctrl, periods=PERIODS), repeats)
+        steps = r.t.size - 1
+        err = np.max(np.abs(r.x[np.round(times / dt).astype(int)] - x_tight))
+        ours.append((t_run, err, steps))
+        rows.append([f'ours RK4 dt={dt:g}', f'{steps}', f'{1e6 * t_run / steps:.3f}',
+                     f'{t_run:.4f}', f'{cpu:.4f}', '-', f'{err:.1e}', '-'])
+    speedups = {}
     for rtol in (1e-8, 1e-10):
         setups, runs = [], []
         for _ in range(repeats):
@@ -84,15 +96,18 @@ def trajectory(module, repeats):
             setups.append(t_setup)
             runs.append(t_run)
         err = np.max(np.abs(x - x_tight))
-        rows.append([f'jitcdde rtol={rtol:g}', '-', f'{min(runs):.4f}', '-',
-                     f'{min(setups):.3f}', f'{err:.1e}', f'{min(runs) / t_ours:.1f}'])
-    _table(f'(1) {PERIODS}-period trajectory, baseline controller, continuous, {steps} steps '
+        t_ours = min(t for t, e, _ in ours if e <= err)
+        speedups[rtol] = min(runs) / t_ours
+        rows.append([f'jitcdde rtol={rtol:g}', '-', '-', f'{min(runs):.4f}', '-',
+                     f'{min(setups):.3f}', f'{err:.1e}', f'{speedups[rtol]:.1f}'])
+    _table(f'(1) {PERIODS}-period trajectory, baseline controller, continuous '
            f'(tight reference: jitcdde rtol=1e-11, {t_tight:.1f} s)',
-           ['solver', 'us/step', 'integrate [s]', 'cpu [s]', 'setup [s]', 'max |x err|',
-            'time / ours'], rows)
+           ['solver', 'steps', 'us/step', 'integrate [s]', 'cpu [s]', 'setup [s]',
+            'max |x err|', 'jitcdde / ours at equal accuracy'], rows)
     print('setup = load the compiled module, constant past, step on the t = 0 discontinuity '
-          'propagations; x compared every 1.0 time unit from t = 20')
-    return 1e6 * t_ours / steps, rows[1][-1], rows[2][-1]
+          'propagations; x compared every 1.0 time unit from t = 20; the last column sets '
+          'jitcdde against our fastest run with an error no larger than its own')
+    return 1e6 * ours[0][0] / ours[0][2], speedups
 
 
 def sweep(module, repeats):
@@ -171,12 +186,14 @@ def main():
         t_compile = time.perf_counter() - t0
         print(f'jitcdde C module compiled in {t_compile:.2f} s (symengine + gcc, one module '
               'for all parameter sets)')
-        us_step, ratio_8, ratio_10 = trajectory(module, args.repeats)
+        us_step, speedups = trajectory(module, args.repeats)
         t_sweep = sweep(module, args.repeats)
     first_calls()
+    worst = min(speedups.values())
     print(f'\ntargets: us/step {us_step:.3f} (<= 0.2: {"met" if us_step <= 0.2 else "MISSED"}); '
-          f'jitcdde integration / ours {ratio_8}x at rtol 1e-8, {ratio_10}x at rtol 1e-10 '
-          f'(about our accuracy) (>= 5: {"met" if float(ratio_8) >= 5 else "MISSED"} at 1e-8); '
+          'jitcdde integration / ours at equal accuracy '
+          + ', '.join(f'{r:.1f}x (rtol {rtol:g})' for rtol, r in speedups.items())
+          + f' (>= 5: {"met" if worst >= 5 else "MISSED"}); '
           f'sweep {t_sweep:.3f} s (< 1: {"met" if t_sweep < 1 else "MISSED"})')
 
 

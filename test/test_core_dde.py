@@ -96,6 +96,18 @@ def test_sampled_equals_the_python_delay_buffer_loop(scenario, updates):
     assert np.max(np.abs(xo - x[1:])) < 1e-12
 
 
+@pytest.mark.parametrize('updates', [{}, {'tau_v_T': 0.0}, {'u_max': 0.05}])
+def test_continuous_stepper_equals_solve_bit_for_bit(updates):
+    # solve() carries each step's end force into the next step; a stepper recomputes it.
+    plant, ctrl = load_scenario('optimal')
+    ctrl = with_updates(ctrl, **updates)
+    n = round(5 * plant.forcing_period / plant.dt)
+    r = solve(plant, ctrl, t_end=n * plant.dt)
+    stepper = DDEStepper(plant, ctrl, control='continuous')
+    steps = np.array([stepper.step() for _ in range(n)])
+    assert r.success and np.array_equal(steps, np.column_stack([r.x[1:], r.v[1:]]))
+
+
 @pytest.mark.parametrize('scenario', ['baseline', 'optimal'])
 def test_continuous_matches_jitcdde_over_200_periods(jitcdde_module, scenario):
     plant, ctrl = load_scenario(scenario)

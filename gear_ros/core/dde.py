@@ -24,7 +24,8 @@ Time is ``k * dt`` (never accumulated), so runs are reproducible step for step.
 from dataclasses import dataclass
 import math
 
-from gear_ros.core.history import buf_push, buf_set_accel, capacity_for, grid_v, grid_x
+from gear_ros.core.history import (buf_push, buf_set_accel, capacity_for, grid_tap, grid_v,
+                                   grid_x, tap_v, tap_x)
 from gear_ros.core.params import NO_CONTROL, validate_controller, validate_plant
 from numba import njit
 import numpy as np
@@ -127,17 +128,67 @@ def _substep(P, bx, bv, ba, meta, t, s0, s1, x, v):
 
 
 @njit(cache=True, inline='always')
-def _rk4(P, mode, u_ext, bt, bx, bv, ba, meta, k, x, v):
-    """One step from (k, x, v); return (ok, x, v, u applied), pushing the new sample."""
+def _shifted(tap):
+    """Return the same point seen one sample later (from the next step)."""
+    m, s, w0, w1, w2, w3 = tap
+    return m - 1, s, w0, w1, w2, w3
+
+
+@njit(cache=True, inline='always')
+def _plan(P, mode):
+    """
+    Delay lookups of a run: (x, x') taps at offsets 0, 1/2 and 1 of every step.
+
+    The delays and ``dt`` are fixed for a run, so the taps are too. In ``continuous`` mode the
+    start taps are the end taps one sample on: stage 1 of a step then repeats stage 4 of the
+    step before exactly, and the kernels carry that force over instead of computing it again.
+    """
+    h = P[DT]
+    rd = -P[TAUD] / h
+    rv = -P[TAUV] / h
+    mid = (grid_tap(0.5 + rd, h), grid_tap(0.5 + rv, h))
+    end = (grid_tap(1.0 + rd, h), grid_tap(1.0 + rv, h))
+    if mode == CONTINUOUS:
+        start = (_shifted(end[0]), _shifted(end[1]))
+    else:
+        start = (grid_tap(rd, h), grid_tap(rv, h))
+    return start, mid, end
+
+
+@njit(cache=True, inline='always')
+def _delayed_at(P, bx, bv, ba, count, taps, x, v):
+    """Feedback from the history at ``taps``; a zero delay uses the stage state ``(x, v)``."""
+    if P[ENABLED] == 0.0:
+        return 0.0
+    xd = x if P[TAUD] == 0.0 else tap_x(bx, bv, count, taps[0])
+    vd = v if P[TAUV] == 0.0 else tap_v(bv, ba, count, taps[1], P[DT])
+    return _feedback(P, xd, vd)
+
+
+@njit(cache=True, inline='always')
+def _phase(P, k):
+    """Return cos(w t + phi) at t = k dt (one expression for every caller: reproducible)."""
+    return math.cos(P[OMEGA] * (k * P[DT]) + P[PHI])
+
+
+@njit(cache=True, inline='always')
+def _rk4(P, plan, mode, u_ext, bt, bx, bv, ba, meta, k, x, v, c1, u1):
+    """
+    One step from (k, x, v), pushing the new sample unless ``mode`` is EXTERNAL.
+
+    ``c1`` is ``_phase(P, k)``; ``u1`` the force at the step start when known (NaN: compute).
+    Returns (ok, x, v, u applied, phase at the step end, force at the step end or NaN).
+    """
     h = P[DT]
     t = k * h
-    c1 = math.cos(P[OMEGA] * t + P[PHI])
     c2 = math.cos(P[OMEGA] * (t + 0.5 * h) + P[PHI])
-    c4 = math.cos(P[OMEGA] * (t + h) + P[PHI])
+    c4 = _phase(P, k + 1.0)
+    start, mid, end = plan
+    count = meta[0]
     if mode == EXTERNAL:
         u1 = u_ext
-    else:
-        u1 = _delayed(P, bx, bv, ba, meta, 0.0, x, v)
+    elif math.isnan(u1):
+        u1 = _delayed_at(P, bx, bv, ba, count, start, x, v)
     a1 = _accel(P, c1, x, v, u1)
     x2 = x + 0.5 * h * v
     v2 = v + 0.5 * h * a1
@@ -161,36 +212,39 @@ def _rk4(P, mode, u_ext, bt, bx, bv, ba, meta, k, x, v):
         if split:
             xn, vn = _substep(P, bx, bv, ba, meta, t, s0, 1.0, xs, vs)
             if not (math.isfinite(xn) and math.isfinite(vn) and abs(xn) <= P[XLIM]):
-                return False, x, v, u1
+                return False, x, v, u1, c4, math.nan
             buf_push(bt, bx, bv, ba, meta, (k + 1.0) * h, xn, vn, math.nan)
-            return True, xn, vn, u1
-        u2 = _delayed(P, bx, bv, ba, meta, 0.5, x2, v2)
+            return True, xn, vn, u1, c4, math.nan
+        u2 = _delayed_at(P, bx, bv, ba, count, mid, x2, v2)
     a2 = _accel(P, c2, x2, v2, u2)
     x3 = x + 0.5 * h * v2
     v3 = v + 0.5 * h * a2
+    # Both delays nonzero: the delayed state is independent of the stage state.
+    carry = P[TAUD] > 0.0 and P[TAUV] > 0.0
     if mode == CONTINUOUS:
-        # Same delayed time as stage 2: only a zero delay (current state) can differ.
-        u3 = u2 if P[TAUD] > 0.0 and P[TAUV] > 0.0 else _delayed(
-            P, bx, bv, ba, meta, 0.5, x3, v3)
+        u3 = u2 if carry else _delayed_at(P, bx, bv, ba, count, mid, x3, v3)
     a3 = _accel(P, c2, x3, v3, u3)
     x4 = x + h * v3
     v4 = v + h * a3
     if mode == CONTINUOUS:
-        u4 = _delayed(P, bx, bv, ba, meta, 1.0, x4, v4)
+        u4 = _delayed_at(P, bx, bv, ba, count, end, x4, v4)
     a4 = _accel(P, c4, x4, v4, u4)
     xn = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
     vn = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     if not (math.isfinite(xn) and math.isfinite(vn) and abs(xn) <= P[XLIM]):
-        return False, x, v, u1
+        return False, x, v, u1, c4, math.nan
     if mode != EXTERNAL:
         buf_push(bt, bx, bv, ba, meta, (k + 1.0) * h, xn, vn, math.nan)
-    return True, xn, vn, u1
+    return True, xn, vn, u1, c4, u4 if mode == CONTINUOUS and carry else math.nan
 
 
 @njit(cache=True)
 def _step(P, mode, u_ext, bt, bx, bv, ba, meta, S):
     """Advance the state vector S by one step; False (S unchanged, status set) on divergence."""
-    ok, x, v, u = _rk4(as_tuple(P), mode, u_ext, bt, bx, bv, ba, meta, S[SK], S[SX], S[SV])
+    P = as_tuple(P)
+    k = S[SK]
+    ok, x, v, u, _, _ = _rk4(P, _plan(P, mode), mode, u_ext, bt, bx, bv, ba, meta, k, S[SX],
+                             S[SV], _phase(P, k), math.nan)
     if not ok:
         S[SST] = DIVERGED
         return False
@@ -205,9 +259,12 @@ def _step(P, mode, u_ext, bt, bx, bv, ba, meta, S):
 def _run(P, mode, bt, bx, bv, ba, meta, S, n_steps, out_x, out_v, out_u):
     """Take up to n_steps steps, writing the state after each; return steps taken."""
     P = as_tuple(P)
+    plan = _plan(P, mode)
     k, x, v = S[SK], S[SX], S[SV]
+    c, u_next = _phase(P, k), math.nan
     for i in range(n_steps):
-        ok, x, v, u = _rk4(P, mode, 0.0, bt, bx, bv, ba, meta, k, x, v)
+        ok, x, v, u, c, u_next = _rk4(P, plan, mode, 0.0, bt, bx, bv, ba, meta, k, x, v, c,
+                                      u_next)
         if not ok:
             S[SST] = DIVERGED
             n_steps = i
@@ -231,6 +288,7 @@ def _run_to_steady(P, mode, bt, bx, bv, ba, meta, S, min_periods, max_periods, t
     min of x over the last ``settle`` periods once ``settle`` consecutive periods agree to ``tol``.
     """
     P = as_tuple(P)
+    plan = _plan(P, mode)
     h = P[DT]
     period = 2.0 * math.pi / P[OMEGA]
     hi = np.empty(max_periods)
@@ -239,13 +297,15 @@ def _run_to_steady(P, mode, bt, bx, bv, ba, meta, S, min_periods, max_periods, t
     u = S[SU]
     ok = False
     p = 0
+    k, x, v = S[SK], S[SX], S[SV]
+    c, u_next = _phase(P, k), math.nan
     while p < max_periods:
         x_max = -math.inf
         x_min = math.inf
         t_end = t_start + (p + 1) * period
-        k, x, v = S[SK], S[SX], S[SV]
         while k * h < t_end - 1e-12:
-            ok, x, v, u = _rk4(P, mode, 0.0, bt, bx, bv, ba, meta, k, x, v)
+            ok, x, v, u, c, u_next = _rk4(P, plan, mode, 0.0, bt, bx, bv, ba, meta, k, x, v,
+                                          c, u_next)
             if not ok:
                 S[SST] = DIVERGED
                 return math.nan, math.nan, p, False

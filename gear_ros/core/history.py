@@ -21,12 +21,18 @@ _COUNT = 0
 
 
 @njit(cache=True, inline='always')
-def hermite(s, h, y0, dy0, y1, dy1):
-    """Cubic Hermite on [t0, t0 + h] at t0 + s h from values and slopes at both ends."""
+def hermite_weights(s, h):
+    """Weights of (y0, dy0, y1, dy1) for cubic Hermite on [t0, t0 + h] at t0 + s h."""
     s2 = s * s
     s3 = s2 * s
-    return ((2.0 * s3 - 3.0 * s2 + 1.0) * y0 + (s3 - 2.0 * s2 + s) * h * dy0
-            + (3.0 * s2 - 2.0 * s3) * y1 + (s3 - s2) * h * dy1)
+    return 2.0 * s3 - 3.0 * s2 + 1.0, (s3 - 2.0 * s2 + s) * h, 3.0 * s2 - 2.0 * s3, (s3 - s2) * h
+
+
+@njit(cache=True, inline='always')
+def hermite(s, h, y0, dy0, y1, dy1):
+    """Cubic Hermite on [t0, t0 + h] at t0 + s h from values and slopes at both ends."""
+    w0, w1, w2, w3 = hermite_weights(s, h)
+    return w0 * y0 + w1 * dy0 + w2 * y1 + w3 * dy1
 
 
 @njit(cache=True, inline='always')
@@ -179,39 +185,50 @@ class DelayBuffer:
 
 
 @njit(cache=True, inline='always')
-def _grid_index(meta, cap, r):
-    """Global sample index j and fraction s for a point ``r`` steps before the newest sample."""
+def grid_tap(r, h):
+    """
+    Lookup plan for a point ``r <= 0`` steps from the newest sample, samples spaced exactly ``h``.
+
+    Returns ``(m, s, w0, w1, w2, w3)``: the point lies a fraction ``s`` into the interval that
+    starts ``m`` samples from the newest, with its Hermite weights. A fixed delay at a fixed
+    stage has one plan for a whole run, so the integrator computes it once.
+    """
     m = math.floor(r)
-    j = meta[_COUNT] - 1 + int(m)
-    if j >= 0 and j < meta[_COUNT] - cap:
-        raise ValueError('lookup time is older than the buffer holds (delay beyond the buffer)')
-    return j, r - m
+    s = r - m
+    w0, w1, w2, w3 = hermite_weights(s, h)
+    return int(m), s, w0, w1, w2, w3
 
 
 @njit(cache=True, inline='always')
-def grid_x(bx, bv, meta, r, h):
-    """
-    Return x at ``r <= 0`` steps from the newest sample, for samples spaced exactly ``h``.
+def _tap_index(count, cap, m):
+    """Global index of the interval start; raise when the buffer no longer holds it."""
+    j = count - 1 + m
+    if j >= 0 and j < count - cap:
+        raise ValueError('lookup time is older than the buffer holds (delay beyond the buffer)')
+    return j
 
-    The integrator's fast path: the same Hermite arithmetic as :func:`buf_lookup` without a
-    time search (times are ``k h``).
-    """
+
+@njit(cache=True, inline='always')
+def tap_x(bx, bv, count, tap):
+    """Return x at the point of ``tap`` (see :func:`grid_tap`), ``count`` samples pushed."""
+    m, s, w0, w1, w2, w3 = tap
     cap = bx.shape[0]
-    j, s = _grid_index(meta, cap, r)
+    j = _tap_index(count, cap, m)
     if j < 0:
         return bx[0]
     i0 = j & (cap - 1)
     if s == 0.0:
         return bx[i0]
     i1 = (j + 1) & (cap - 1)
-    return hermite(s, h, bx[i0], bv[i0], bx[i1], bv[i1])
+    return w0 * bx[i0] + w1 * bv[i0] + w2 * bx[i1] + w3 * bv[i1]
 
 
 @njit(cache=True, inline='always')
-def grid_v(bv, ba, meta, r, h):
-    """Return x' at ``r <= 0`` steps from the newest sample (see :func:`grid_x`)."""
+def tap_v(bv, ba, count, tap, h):
+    """Return x' at the point of ``tap``; x'' not stored: three-point slopes (2nd order)."""
+    m, s, w0, w1, w2, w3 = tap
     cap = bv.shape[0]
-    j, s = _grid_index(meta, cap, r)
+    j = _tap_index(count, cap, m)
     if j < 0:
         return bv[0]
     i0 = j & (cap - 1)
@@ -221,9 +238,25 @@ def grid_v(bv, ba, meta, r, h):
     a0 = ba[i0]
     a1 = ba[i1]
     if not (math.isfinite(a0) and math.isfinite(a1)):
-        if j > max(0, meta[_COUNT] - cap):
+        if j > max(0, count - cap):
             a0, a1 = slopes3(h, h, bv[(j - 1) & (cap - 1)], bv[i0], bv[i1])
         else:
             a0 = (bv[i1] - bv[i0]) / h
             a1 = a0
-    return hermite(s, h, bv[i0], a0, bv[i1], a1)
+    return w0 * bv[i0] + w1 * a0 + w2 * bv[i1] + w3 * a1
+
+
+@njit(cache=True, inline='always')
+def grid_x(bx, bv, meta, r, h):
+    """
+    Return x at ``r <= 0`` steps from the newest sample, for samples spaced exactly ``h``.
+
+    The same Hermite arithmetic as :func:`buf_lookup` without a time search (times are ``k h``).
+    """
+    return tap_x(bx, bv, meta[_COUNT], grid_tap(r, h))
+
+
+@njit(cache=True, inline='always')
+def grid_v(bv, ba, meta, r, h):
+    """Return x' at ``r <= 0`` steps from the newest sample (see :func:`grid_x`)."""
+    return tap_v(bv, ba, meta[_COUNT], grid_tap(r, h), h)

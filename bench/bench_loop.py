@@ -9,9 +9,13 @@ figures come from the plant's ``/diagnostics`` (what a user sees) and from ``/pr
 * round trip: state published -> force for it received, from the plant's command lead
   (deadline of a step minus the arrival of its force): ``rtt = lookahead / rate - lead``
   (p99 from the lead's 1st percentile); in lockstep without lookahead a step is one round trip;
-* CPU: user + system time of each node process per wall second (1.0 = one core).
+* CPU: user + system time of each node process per wall second (1.0 = one core);
+* stalls, paused: realtime steps that started more than ``max_lag`` late (the plant or the VM
+  stalled), and the wall time sim time paused for them (the achieved rate includes it).
 
-Targets on the 2-core machine: 1 kHz with < 0.1 % late; lockstep >= 3000 steps/s.
+Realtime cases run with plant and controller on one CPU (bring-up's default) and, for
+comparison, free on both CPUs. Targets on the 2-core machine: 1 kHz with < 0.1 % late;
+lockstep >= 3000 steps/s.
 Run: ``.venv/bin/python bench/bench_loop.py [--seconds 10]``. Not a test: timing is noisy.
 """
 import argparse
@@ -24,11 +28,13 @@ from gear_ros import topics
 from gear_ros.bringup import Bringup, RosClient
 from gear_ros.core import load_scenario
 
+# (label, plant mode, rate, controller parameters, loop CPUs: see Bringup)
 CASES = [
-    ('realtime 1 kHz', 'realtime', 1000.0, {}),
-    ('realtime 2 kHz', 'realtime', 2000.0, {}),
-    ('lockstep', 'lockstep', None, {}),
-    ('lockstep, lookahead 0', 'lockstep', None, {'lookahead': 0.0}),
+    ('realtime 1 kHz', 'realtime', 1000.0, {}, 'auto'),
+    ('realtime 1 kHz, 2 CPUs', 'realtime', 1000.0, {}, None),
+    ('realtime 2 kHz', 'realtime', 2000.0, {}, 'auto'),
+    ('lockstep', 'lockstep', None, {}, 'auto'),
+    ('lockstep, lookahead 0', 'lockstep', None, {'lookahead': 0.0}, 'auto'),
 ]
 TICK = os.sysconf('SC_CLK_TCK')
 
@@ -56,9 +62,10 @@ def controller_status(client, timeout=30.0):
     return None if msg is None else values(msg.status[0])
 
 
-def run_case(label, mode, rate, controller_params, seconds, log_dir):
+def run_case(label, mode, rate, controller_params, seconds, log_dir, loop_cpus='auto'):
     """Run one case; return a dict of figures."""
     with Bringup('baseline', mode=mode, rate_hz=rate, controller_params=controller_params,
+                 loop_cpus=loop_cpus,
                  log_dir=os.path.join(log_dir, label.replace(' ', '_').replace(',', ''))) as loop:
         with RosClient(loop.domain_id) as client:
             first = plant_status(client, timeout=60.0, after_step=0)
@@ -94,13 +101,14 @@ def run_case(label, mode, rate, controller_params, seconds, log_dir):
             'cpu_plant': cpu.get('plant', float('nan')),
             'cpu_ctrl': cpu.get('controller', float('nan')),
             'overruns': int(end['overruns_total']) - int(start['overruns_total']),
+            'paused': float(end['paused_ms_total']) - float(start['paused_ms_total']),
             'behind': behind, 'codes': codes}
 
 
 def print_table(rows):
     head = (f'{"case":24} {"steps/s":>9} {"target":>7} {"late %":>8} {"lookahead":>9} '
             f'{"rtt p50 ms":>10} {"rtt p99 ms":>10} {"cpu plant":>9} {"cpu ctrl":>8} '
-            f'{"max behind ms":>13}')
+            f'{"max behind ms":>13} {"stalls":>6} {"paused ms":>9}')
     print(head)
     print('-' * len(head))
     for r in rows:
@@ -109,7 +117,8 @@ def print_table(rows):
             continue
         print(f'{r["case"]:24} {r["rate"]:9.0f} {r["target"]:7.0f} {r["late_pct"]:8.3f} '
               f'{r["lookahead"]:9d} {r["rtt50"]:10.2f} {r["rtt99"]:10.2f} '
-              f'{r["cpu_plant"]:9.2f} {r["cpu_ctrl"]:8.2f} {r["behind"]:13.1f}')
+              f'{r["cpu_plant"]:9.2f} {r["cpu_ctrl"]:8.2f} {r["behind"]:13.1f} '
+              f'{r["overruns"]:6d} {r["paused"]:9.1f}')
 
 
 def main(argv=None):
@@ -122,8 +131,8 @@ def main(argv=None):
     cases = [CASES[i] for i in args.cases] if args.cases else CASES
     rows = []
     with tempfile.TemporaryDirectory(prefix='bench_loop_') as log_dir:
-        for label, mode, rate, ctrl in cases:
-            rows.append(run_case(label, mode, rate, ctrl, args.seconds, log_dir))
+        for label, mode, rate, ctrl, cpus in cases:
+            rows.append(run_case(label, mode, rate, ctrl, args.seconds, log_dir, cpus))
             print(f'  done: {label}', file=sys.stderr)
     print(f'closed loop, baseline scenario, dt = {load_scenario("baseline")[0].dt:g}, '
           f'{args.seconds:g} s per case, executor {os.environ.get("GEAR_ROS_EXECUTOR", "events")}')

@@ -71,13 +71,20 @@ class Bringup:
     ``/gear/state`` subscribers as processes were started before it (``wait_for_subscribers``;
     add your own observers to it). ``log_dir`` gets one ``<name>.log`` per process (default:
     inherit this process's stdout and stderr). ``controller=False`` starts no controller.
+    ``loop_cpus``: CPUs for the plant and the controller (``'1'``, ``'0,1'``; None: not pinned;
+    ``'auto'``: in realtime mode both on one CPU, :func:`gear_ros.rosenv.loop_cpus`).
     """
 
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
-                 domain_id=None, log_dir=None, controller=True):
+                 domain_id=None, log_dir=None, controller=True, loop_cpus='auto'):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
+        if loop_cpus == 'auto':
+            loop_cpus = rosenv.loop_cpus() if mode == 'realtime' else None
+        elif loop_cpus is not None:
+            rosenv.parse_cpus(loop_cpus)
+        self.loop_cpus = loop_cpus
         self.scenario_file = scenario_path(scenario)
         self.mode = mode
         self.record = None if record is None else Path(record)
@@ -138,12 +145,15 @@ class Bringup:
         if old is not None and old.poll() is None:
             raise RuntimeError(f'{name} is already running (pid {old.pid})')
         cmd = node_command(name, args, params_file, params)
+        env = self.env
+        if name in (PLANT, CONTROLLER) and self.loop_cpus is not None:
+            env = {**env, rosenv.CPUS_VAR: self.loop_cpus}
         out = None
         if self._log_dir is not None:
             self._log_dir.mkdir(parents=True, exist_ok=True)
             out = self._stack.enter_context(open(self._log_dir / f'{name}.log', 'ab'))
         self.processes[name] = subprocess.Popen(
-            cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
+            cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
             stdin=subprocess.DEVNULL, start_new_session=True)
         return self.processes[name]
 

@@ -10,10 +10,10 @@ reach of the delays). ``n`` is the lookahead in whole steps: the loop has ``n`` 
 for the round trip, and the result does not depend on it as long as no command is late (a
 lookup depends only on samples up to its interval end, so ``lookahead <= min(tau_d, tau_v)``
 is required; a zero delay means no lookahead). ``lookahead = -1`` (default) means as much as
-allowed, ``min(tau_d, tau_v, (QoS depth - 2) * dt)``: on this 2-core VM even a bare sleep loop
-stalls for 50-120 ms now and then, and only a lookahead longer than the stalls keeps commands
-on time (98 steps = 98 ms at 1 kHz with the QoS depth of 100). ``0`` is sample-then-act, which
-in real time adds the round trip (at least one step) to the delays.
+allowed, ``min(tau_d, tau_v, (QoS depth - 2) * dt)`` (the baseline: 102 steps, 102 ms at 1 kHz):
+the slack that lets the loop ride out stalls of a process (on this 2-core VM tens of ms, now
+and then over 100 ms; the plant pauses its schedule for stalls of its own). ``0`` is
+sample-then-act, which in real time adds the round trip (at least one step) to the delays.
 
 On the first state (and whenever stamps go backwards: a plant reset or restart) the history is
 the constant state of that sample, and the forces for steps ``k .. k + n`` are published at once.

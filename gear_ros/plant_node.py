@@ -14,8 +14,15 @@ Modes (``mode``, read-only):
 
 * ``realtime``: a loop thread paces steps by the wall clock at ``rate_hz`` steps per second
   (absolute deadlines ``t_start + n / rate_hz``; a step may run up to 1 ms early, so at
-  1 kHz the thread wakes every other step; if more than 1 s behind, it resynchronises and
-  counts an overrun; shorter stalls are caught up). The real-time factor is ``rate_hz * dt``.
+  1 kHz the thread wakes every other step). After a stall of the process or the VM (on this
+  2-core VM even a bare sleep loop stalls for 50-230 ms now and then) the missed steps are
+  caught up as fast as possible while the commands held can cover them; a step that starts
+  further behind than ``max_lag`` (auto: half the lead of the newest command held, the slack
+  the controller's lookahead leaves) restarts the schedule from now instead: sim time pauses
+  for the stall, like a simulator whose real-time factor drops, and the controller keeps its
+  full lookahead (racing on would leave it no time for the states it has not seen). Counted in
+  ``overruns_total`` and ``paused_ms_total``. The real-time factor is ``rate_hz * dt`` while
+  on schedule.
 * ``lockstep``: no pacing; step ``k`` is taken when its command arrives (event driven, from the
   subscription), so the run is deterministic and equals the offline ``sampled`` solution. While
   waiting the current state is re-sent every 0.2 s (discovery, controller restarts). The first
@@ -29,7 +36,8 @@ after ``wait_for_controller`` seconds, so that a loop started together with its 
 begins exactly like the offline solution and a recorder sees it from ``t = 0``.
 
 Parameters: every ``PlantParams`` field (``dt`` read-only) plus ``mode``, ``rate_hz``,
-``command_timeout``, ``publish_clock``, ``wait_for_controller`` and ``wait_for_subscribers``;
+``command_timeout``, ``max_lag``, ``publish_clock``, ``wait_for_controller`` and
+``wait_for_subscribers``;
 changes apply at the next step boundary; rejected values change nothing. Divergence
 (``|x| > x_limit`` or non-finite) stops the integration, is reported on ``/diagnostics``
 (ERROR) and in the log; nothing non-finite is ever published. A parameter change or
@@ -68,7 +76,9 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 MODES = ('realtime', 'lockstep', 'fast')
-RESYNC_S = 1.0            # realtime: further behind than this -> resynchronise (an overrun)
+AUTO = -1.0
+RESYNC_S = 1.0            # realtime, max_lag auto, no command held: resynchronise after this
+MIN_LAG_S = 0.001         # max_lag: smallest value other than auto
 RESEND_S = 0.2            # lockstep: re-send the current state when no progress for this long
 BURST_S = 0.02            # start: the clock starts once no new force came for this long
 # Realtime: a step may run this much before its deadline (fewer wake-ups: each costs about
@@ -78,6 +88,10 @@ DIAGNOSTICS_S = 1.0       # wall seconds between /diagnostics messages
 LEADS_KEPT = 8192         # command lead times kept for the diagnostics percentiles
 MAX_PENDING = 100_000     # commands held for future steps at most
 LATE_KEPT = 10_000        # late step indices remembered (tests, analysis)
+
+
+def _taken_by_the_loop(msg):
+    """Subscription callback never called: the loop thread takes the forces."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +112,11 @@ class PlantTiming:
         'wait up to this long for its force (and wait_for_subscribers) before the clock '
         'starts (0: start at once; lockstep: the wait for subscribers only)',
         's of wall-clock time', (0.0, 3600.0))
+    max_lag: float = param(
+        AUTO, 'Realtime: a step starting further than this behind its deadline (a stall) '
+        'restarts the schedule from now (sim time pauses; counted as an overrun) instead of '
+        'racing through the missed steps; -1 = auto: half the lead of the newest command held '
+        f'({RESYNC_S:g} s while none is)', 's of wall-clock time', (AUTO, 10.0))
     wait_for_subscribers: int = param(
         1, '/gear/state subscriptions (controller, recorder, ...) to wait for before the '
         'first step, so that they see the run from t = 0 (at most wait_for_controller s)',
@@ -105,7 +124,11 @@ class PlantTiming:
 
 
 def _validate(snapshot):
-    return validate_plant(snapshot['plant']) + check_fields(snapshot['timing'])
+    errors = validate_plant(snapshot['plant']) + check_fields(snapshot['timing'])
+    lag = snapshot['timing'].max_lag
+    if lag != AUTO and not lag >= MIN_LAG_S:
+        errors.append(f'max_lag={lag:g} must be >= {MIN_LAG_S:g} s (or -1 for auto)')
+    return errors
 
 
 class PlantNode(Node):
@@ -141,7 +164,8 @@ class PlantNode(Node):
         self._leads = np.full(LEADS_KEPT, np.nan)
         self._n_leads = 0
         self.stats = {'steps': 0, 'late': 0, 'received': 0, 'stale': 0, 'invalid': 0,
-                      'timeouts': 0, 'overruns': 0, 'resends': 0, 'restarts': 0}
+                      'timeouts': 0, 'overruns': 0, 'resends': 0, 'restarts': 0,
+                      'paused_ms': 0.0}
         self._max_abs_x = abs(self._stepper.x)
         self._last_arrival = time.monotonic()
         self._commands_seen = False          # any command since (re)start: lateness counts
@@ -159,8 +183,11 @@ class PlantNode(Node):
                                              GEAR_QOS)
         self._diag_pub = self.create_publisher(conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
-        self.create_subscription(conversions.FORCE_MSG, topics.FEEDBACK_FORCE, self._on_force,
-                                 GEAR_QOS)
+        # Realtime and fast: the loop thread takes the forces itself at every step (no hand-off
+        # to the executor thread and back under the GIL, which cost CPU per command).
+        self._force_sub = self.create_subscription(
+            conversions.FORCE_MSG, topics.FEEDBACK_FORCE,
+            self._on_force if self._mode == 'lockstep' else _taken_by_the_loop, GEAR_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DIAGNOSTICS_S, self._publish_diagnostics, clock=steady)
@@ -176,6 +203,13 @@ class PlantNode(Node):
             self._thread = threading.Thread(target=self._run, name='gear_plant_loop',
                                             daemon=True)
             self._thread.start()
+
+    @property
+    def subscriptions(self):
+        """Yield the subscriptions for executors: not the force one in realtime and fast."""
+        for sub in super().subscriptions:
+            if self._mode == 'lockstep' or sub is not getattr(self, '_force_sub', None):
+                yield sub
 
     # ---- read-only views for tests, diagnostics and the bench ----
     @property
@@ -219,6 +253,23 @@ class PlantNode(Node):
         return response
 
     def _on_force(self, msg):
+        self._accept_force(msg, time.monotonic())
+        self._lockstep_advance()
+
+    def _take_forces(self):
+        """Realtime and fast: take every force queued (arrival: when the middleware got it)."""
+        handle = self._force_sub.handle
+        with handle:
+            while True:
+                taken = handle.take_message(conversions.FORCE_MSG, False)
+                if taken is None:
+                    return
+                received = taken[1]['received_timestamp']
+                now = time.monotonic()
+                age = 1e-9 * (time.time_ns() - received) if received else 0.0
+                self._accept_force(taken[0], now - min(max(age, 0.0), 1.0))
+
+    def _accept_force(self, msg, now):
         parsed = conversions.force_from_msg(msg)
         if parsed is None:
             self.stats['invalid'] += 1
@@ -226,7 +277,6 @@ class PlantNode(Node):
                                       throttle_duration_sec=5.0)
             return
         j = conversions.step_index(parsed[0], self._dt)
-        now = time.monotonic()
         with self._lock:
             self.stats['received'] += 1
             self._last_arrival = now
@@ -239,8 +289,6 @@ class PlantNode(Node):
                 if j > self._held_step:          # arrived after its step started: hold it
                     self._held = parsed[1]
                     self._held_step = j
-        if self._mode == 'lockstep':
-            self._lockstep_advance()
 
     def _on_resend_timer(self):
         if self._stepper.status != 'running':
@@ -330,6 +378,11 @@ class PlantNode(Node):
                 self.stats['late'] += 1
                 if len(self.late_steps) < LATE_KEPT:
                     self.late_steps.append(k)
+                self.get_logger().warning(
+                    f'command for t = {k * self._dt:.6g} late (step {k}, '
+                    f'{1e3 * (time.monotonic() - due):.1f} ms after its deadline; newest command '
+                    f'for step {max(self._commands, default=self._held_step)}): holding '
+                    f'u = {self._held:.6g}', throttle_duration_sec=1.0)
             u = self._held
             age = k - self._held_step
             if too_late:                             # the newest command: held from now on
@@ -416,15 +469,29 @@ class PlantNode(Node):
                     time.sleep(due - now)
                 elif now - due > self._behind:
                     self._behind = now - due
-                if now - due > RESYNC_S:
+                if now - due > MIN_LAG_S and now - due > self._max_lag(k, period):
                     self.stats['overruns'] += 1
+                    self.stats['paused_ms'] += 1e3 * (now - due)
+                    self.get_logger().info(
+                        f'{1e3 * (now - due):.0f} ms behind at t = {k * self._dt:.6g}: '
+                        'schedule restarted (sim time paused for the stall)',
+                        throttle_duration_sec=1.0)
                     base_wall, base_k, due = now, k, now
             else:
                 due = now
-                time.sleep(0)                        # let the executor thread take commands
+                time.sleep(0)                        # let the executor thread run (services)
+            self._take_forces()
             if self._published != k:
                 self._publish_state()                # the state at t_k, due now
             self._step(self._take(k, due))
+
+    def _max_lag(self, k, period):
+        """Return how far behind step ``k`` may start before the schedule restarts."""
+        if self._timing.max_lag != AUTO:
+            return self._timing.max_lag
+        with self._lock:
+            newest = max(self._commands, default=-1)
+        return 0.5 * (newest - k + 1) * period if newest >= k else RESYNC_S
 
     def _wait_for_first_force(self, k):
         """Re-send the state of step ``k`` until its force and the subscribers are there."""
@@ -433,6 +500,7 @@ class PlantNode(Node):
         sent, sent_to = -math.inf, -1
         pending, changed = 0, time.monotonic()
         while not self._stop.is_set():
+            self._take_forces()
             now = time.monotonic()
             subscribers = self._state_pub.get_subscription_count()
             with self._lock:
@@ -514,9 +582,15 @@ def run_node(node_cls, args=None, name='node'):
     ``destroy_node()`` ends the node's own threads, then the context shuts down. Everything
     allocated up to the spin (modules, compiled kernels) is moved out of the cyclic garbage
     collector's reach (``gc.freeze``): full collections of it stalled the loop by 40-55 ms,
-    longer than the lookahead at 1 kHz.
+    longer than the lookahead at 1 kHz. ``GEAR_ROS_CPUS`` pins the process to those CPUs
+    (:func:`gear_ros.rosenv.apply_cpu_pinning`).
     """
     rosenv.apply_defaults()
+    try:
+        rosenv.apply_cpu_pinning()
+    except ValueError as exc:
+        sys.stderr.write(f'{name}: error: {exc}\n')
+        return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = node_cls()

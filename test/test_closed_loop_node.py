@@ -9,6 +9,8 @@ import contextlib
 import copy
 import gc
 import math
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -190,6 +192,54 @@ def test_realtime_with_lookahead_matches_offline(domain_id):
         if first_late == n:
             return
     pytest.skip('every realtime run had a late command: only the exact prefixes were checked')
+
+
+def _allowed_cpus(pid, tid):
+    with open(f'/proc/{pid}/task/{tid}/status') as f:
+        return next(line.split()[1] for line in f if line.startswith('Cpus_allowed_list'))
+
+
+def test_a_stall_of_both_processes_pauses_sim_time_and_no_command_is_late(domain_id):
+    # SIGSTOP plant and controller together (a VM stall) for five times the lookahead: the
+    # plant restarts its schedule instead of racing through steps whose forces cannot exist.
+    rate, stall = 200.0, 0.5                          # 20 steps of lookahead = 100 ms
+    p, c = scenario('baseline')
+
+    def values(s):
+        return {kv.key: kv.value for kv in s.values}
+
+    with RosClient(domain_id) as client:
+        inbox = client.subscribe(topics.STATE)
+        with Bringup('baseline', mode='realtime', rate_hz=rate, params={'dt': DT},
+                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id) as loop:
+            got = _diag_values(client, timeout=60.0,
+                               predicate=lambda s: int(values(s)['step']) > rate)
+            assert got is not None, loop.alive()
+            before = got[1]
+            pids = [loop.processes[name].pid for name in ('plant', 'controller')]
+            # Bring-up pins both to one CPU (every thread), so that a stall stops both alike.
+            cpus = {_allowed_cpus(pid, tid) for pid in pids for tid in os.listdir(
+                f'/proc/{pid}/task')}
+            assert cpus == {loop.loop_cpus} if len(os.sched_getaffinity(0)) > 1 else True
+            for pid in pids:
+                os.kill(pid, signal.SIGSTOP)
+            time.sleep(stall)
+            for pid in pids:
+                os.kill(pid, signal.SIGCONT)
+            _, after = _diag_values(client, predicate=lambda s: int(
+                values(s)['step']) > int(before['step']) + 2 * rate)
+            n = int(after['step'])
+            assert wait_until(lambda: max(by_step(inbox), default=-1) >= n)
+            codes = loop.stop()
+    assert codes == {'controller': 0, 'plant': 0}
+    assert int(after['overruns_total']) > int(before['overruns_total'])
+    paused = float(after['paused_ms_total']) - float(before['paused_ms_total'])
+    assert paused >= 0.8e3 * stall
+    assert int(after['late_total']) == int(before['late_total']) == 0
+    ref = solve(p, c, t_end=n * DT, control='sampled')
+    x, v, _ = complete(by_step(inbox), n)
+    assert np.max(np.abs(x - ref.x)) <= 1e-9 and np.max(np.abs(v - ref.v)) <= 1e-9
+    print(f'stall of {stall:g} s: sim time paused {paused:.0f} ms, no late command')
 
 
 def _applied_ages(states, forces, n):
@@ -400,9 +450,17 @@ def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
     for argv, why in [(['--scenario', 'nope'], 'unknown scenario'),
                       (['--mode', 'lockstep', '--rate', '500'], 'realtime only'),
                       (['--record', str(tmp_path / 'x.txt')], 'must end in .mcap'),
-                      (['--duration', '-1'], 'positive')]:
+                      (['--duration', '-1'], 'positive'),
+                      (['--loop-cpus', '999'], 'not available'),
+                      (['--loop-cpus', 'fast'], 'CPU numbers')]:
         bad = subprocess.run([sys.executable, '-m', 'gear_ros.cli', 'bringup', *argv],
                              env=ros_env(domain_id=domain_id), capture_output=True, text=True,
                              timeout=60)
         assert bad.returncode == 2 and why in bad.stderr, (argv, bad.stderr)
         assert len(bad.stderr.strip().splitlines()) == 1
+    bad = subprocess.run([sys.executable, '-m', 'gear_ros.plant_node'],
+                         env={**ros_env(domain_id=domain_id), 'GEAR_ROS_CPUS': '0,999'},
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        'plant: error: GEAR_ROS_CPUS=0,999: CPU 999 is not available to this process '
+        f'(available: {",".join(map(str, sorted(os.sched_getaffinity(0))))})']

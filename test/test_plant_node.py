@@ -132,7 +132,8 @@ def test_rejected_parameters_leave_parameters_and_state(ros_context):
         state = (plant.k, plant._stepper.x, plant._stepper.v)
         for name, value in [('f', math.nan), ('eta', math.inf), ('eta', 1),
                             ('sigma', 0.7), ('x_limit', 0.5), ('dt', 0.02),
-                            ('mode', 'fast'), ('publish_clock', 1.0), ('rate_hz', 0.0)]:
+                            ('mode', 'fast'), ('publish_clock', 1.0), ('rate_hz', 0.0),
+                            ('max_lag', 0.0), ('max_lag', -0.5), ('max_lag', 11.0)]:
             (res,) = plant.set_parameters([Parameter(name, value=value)])
             assert not res.successful, (name, value)
             assert res.reason

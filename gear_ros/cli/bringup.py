@@ -31,6 +31,10 @@ def add_arguments(parser):
                         help='stop after S wall seconds (default: run until Ctrl-C)')
     parser.add_argument('--log-dir', metavar='DIR',
                         help='write each process output to DIR/<name>.log (default: terminal)')
+    parser.add_argument('--loop-cpus', default='auto', metavar='auto|none|LIST',
+                        help='CPUs for plant and controller, e.g. 1 or 0,1 (default auto: in '
+                             'realtime mode both on the last CPU, so that a stall of that CPU '
+                             'stops both alike)')
 
 
 def _check_output(path, suffix, option):
@@ -64,7 +68,21 @@ def check(args):
     _check_output(args.rerun, '.rrd', '--rerun')
     if args.record and args.rerun and Path(args.record).resolve() == Path(args.rerun).resolve():
         raise UsageError('--record and --rerun must be different files')
+    loop_cpus(args)
     return path
+
+
+def loop_cpus(args):
+    """Return ``--loop-cpus`` for :class:`Bringup` (raises :class:`UsageError`)."""
+    from gear_ros.rosenv import parse_cpus
+    value = getattr(args, 'loop_cpus', 'auto')
+    if value in ('auto', 'none'):
+        return None if value == 'none' else 'auto'
+    try:
+        parse_cpus(value)
+    except ValueError as exc:
+        raise UsageError(f'--loop-cpus {value}: {exc}') from None
+    return value
 
 
 def run(args):
@@ -72,7 +90,7 @@ def run(args):
     path = check(args)
     from gear_ros.bringup import Bringup
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
-                   rerun=args.rerun, log_dir=args.log_dir)
+                   rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args))
     exited = None
     try:
         loop.start()

@@ -3,20 +3,22 @@ Recorder throughput from live topics: offered rate vs recorded rate and drops (t
 
 For each offered rate a fresh recorder process (``python -m gear_ros.recorder_node``) and a
 publisher process (this script with ``--publish``) run in their own LOCALHOST domain. The
-publisher floods ``sensor_msgs/JointState`` (reliable, keep-last ``--pub-depth``, default 1000 as
-``GEAR_QOS``; a sequence number in ``header.stamp.sec``) at the rate for ``--seconds``; then the
+publisher floods ``sensor_msgs/JointState`` (reliable, keep-last ``--pub-depth``; a sequence
+number in ``header.stamp.sec``) at the rate for ``--seconds``; then the
 recorder is stopped with SIGINT and the file is counted with the mcap reader. Drops = sent -
 recorded (by sequence number). ``rec us/msg``: recorder process CPU (all its threads) while the
 publisher runs, per message recorded (start-up excluded); ``pub us/msg``: publisher process CPU
 (start-up included) per message sent; ``load``: 1-min load average (the machine is shared:
 drops track other load).
 
-A reliable writer can repair a lost sample only while it still holds it: with keep-last 1000 at
-20k/s that is 50 ms, so on a loaded machine some drops are the middleware's (a receive thread
-descheduled for longer), not the recorder's. ``--pub-depth 20000`` removes that limit and shows
-the recorder's own. ``--baseline FILE`` also runs another recorder script (e.g. an older
-``recorder_node.py``) at each rate, alternating with the current one, so both are measured under
-the same load.
+A reliable writer can repair a lost sample only while it still holds it, and this VM stalls a
+CPU for 50-250 ms now and then: a receive thread descheduled for longer than the writer's
+history lasts loses samples in the middleware, not in the recorder. The default publisher
+history therefore holds the same span as the loop's topics do (``GEAR_QOS``: 4000 samples,
+4 s at 1 kHz): 4 s of messages at the offered rate. ``--pub-depth N`` sets it (e.g. 4000, the
+loop's depth itself: 0.2 s at 20k/s). ``--baseline FILE`` also runs another recorder
+script (e.g. an older ``recorder_node.py``) at each rate, alternating with the current one, so
+both are measured under the same load.
 
 Run: ``.venv/bin/python bench/bench_recorder.py [--rates 5000 10000 20000 40000] [--seconds 3]
 [--pub-depth N] [--baseline FILE] [--repeat N]``.
@@ -33,6 +35,7 @@ import time
 
 PY = sys.executable
 TOPIC = '/bench/state'
+HISTORY_S = 4              # default publisher history: seconds of messages at the offered rate
 
 
 def publish(rate, seconds, wait_s, depth=1000):
@@ -149,8 +152,9 @@ def main(argv=None):
     parser.add_argument('--rates', type=int, nargs='+', default=[5000, 10000, 20000, 30000])
     parser.add_argument('--seconds', type=float, default=3.0)
     parser.add_argument('--depth', type=int, help='recorder --depth (default: its own)')
-    parser.add_argument('--pub-depth', type=int, default=1000, metavar='N',
-                        help='publisher keep-last depth (default 1000, as GEAR_QOS)')
+    parser.add_argument('--pub-depth', type=int, metavar='N',
+                        help='publisher keep-last depth (default: 4 s of messages at the rate, '
+                             "the span of the loop topics' history)")
     parser.add_argument('--baseline', type=Path, metavar='FILE',
                         help='also run this recorder script at each rate (alternating)')
     parser.add_argument('--repeat', type=int, default=1, metavar='N',
@@ -163,6 +167,7 @@ def main(argv=None):
     if opts.baseline is not None and not opts.baseline.is_file():
         parser.error(f'--baseline {opts.baseline}: no such file')
     recorders = [('current', None)] + ([('baseline', opts.baseline)] if opts.baseline else [])
+    print(f'publisher history: {opts.pub_depth or f"{HISTORY_S} s of messages"}')
     print(f'{"recorder":>9} {"target/s":>9} {"offered/s":>10} {"sent":>8} {"recorded":>9} '
           f'{"recorded/s":>11} {"drops":>7} {"drop %":>7} {"MB":>6} {"rec us/msg":>10} '
           f'{"pub us/msg":>10}  load')
@@ -171,7 +176,8 @@ def main(argv=None):
         for _ in range(opts.repeat):
             for rate in opts.rates:
                 for label, script in recorders:
-                    r = run_rate(rate, opts.seconds, workdir, opts.depth, opts.pub_depth, script)
+                    r = run_rate(rate, opts.seconds, workdir, opts.depth,
+                                 opts.pub_depth or HISTORY_S * rate, script)
                     print(f'{label:>9} {r["target"]:>9} {r["offered"]:>10.0f} {r["sent"]:>8} '
                           f'{r["recorded"]:>9} {r["recorded_rate"]:>11.0f} {r["drops"]:>7} '
                           f'{100.0 * r["drops"] / max(r["sent"], 1):>7.2f} {r["mb"]:>6.1f} '

@@ -3,11 +3,15 @@ Launch the gear plant and controller (``ros2 launch gear_ros gear_sim_launch.py`
 
 Arguments: ``scenario`` (a ``config/<scenario>.yaml`` of the package, default baseline),
 ``mode`` (realtime | lockstep | fast), ``rate_hz``; ``record:=true`` adds the MCAP recorder
-(``record_file``), ``rerun:=true`` the Rerun bridge (``rerun_file``). DDS discovery stays on
+(``record_file``), ``rerun:=true`` the Rerun bridge (``rerun_file``); ``loop_cpus`` pins plant
+and controller (``GEAR_ROS_CPUS``; default: one CPU, the last, as ``gear-ros bringup`` does in
+realtime mode; ``''`` leaves them free). DDS discovery stays on
 this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the environment already says
 otherwise. Needs a full ROS 2 install (launch and launch_ros are not on PyPI); without one use
 ``gear-ros bringup``, which starts the same processes.
 """
+import os
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
@@ -27,6 +31,8 @@ def generate_launch_description():
     # The plant waits for the controller plus whichever of recorder and bridge are started.
     subscribers = ['1', ' + (1 if "', record, '".lower() == "true" else 0)',
                    ' + (1 if "', rerun, '".lower() == "true" else 0)']
+    cpus = sorted(os.sched_getaffinity(0))
+    loop_env = {'GEAR_ROS_CPUS': LaunchConfiguration('loop_cpus')}
     return LaunchDescription([
         SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', EnvironmentVariable(
             'ROS_AUTOMATIC_DISCOVERY_RANGE', default_value='LOCALHOST')),
@@ -45,6 +51,9 @@ def generate_launch_description():
                               description='also save a Rerun recording'),
         DeclareLaunchArgument('rerun_file', default_value='gear_run.rrd',
                               description='Rerun output file'),
+        DeclareLaunchArgument('loop_cpus', default_value=str(cpus[-1]) if len(cpus) > 1 else '',
+                              description='CPUs for plant and controller (e.g. 1 or 0,1; '
+                                          'empty: not pinned)'),
         Node(package='gear_ros', executable='recorder', name='gear_recorder', output='screen',
              arguments=['-o', LaunchConfiguration('record_file')],
              condition=IfCondition(record)),
@@ -52,9 +61,9 @@ def generate_launch_description():
              arguments=['--save', LaunchConfiguration('rerun_file'), '--scenario', params_file],
              condition=IfCondition(rerun)),
         Node(package='gear_ros', executable='controller', name='gear_controller',
-             output='screen', parameters=[params_file]),
+             output='screen', parameters=[params_file], additional_env=loop_env),
         Node(package='gear_ros', executable='plant', name='gear_plant', output='screen',
-             parameters=[params_file, {
+             additional_env=loop_env, parameters=[params_file, {
                  'mode': LaunchConfiguration('mode'),
                  'rate_hz': LaunchConfiguration('rate_hz'),
                  'wait_for_subscribers': PythonExpression(subscribers)}]),

@@ -3,7 +3,6 @@ import io
 import json
 import math
 from pathlib import Path
-import struct
 
 from gear_ros import bag_io
 from gear_ros.cli import main as cli_main
@@ -12,6 +11,7 @@ from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory
 import pytest
 from rosbags.highlevel import AnyReader
+from support import complete_chunk_messages
 
 JS = 'sensor_msgs/msg/JointState'
 F64 = 'std_msgs/msg/Float64'
@@ -50,30 +50,6 @@ def _mcap_read(path):
                 f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             out.setdefault(channel.topic, []).append((message.log_time, obj))
     return out
-
-
-def _complete_chunk_messages(data):
-    """Oracle independent of mcap: count messages in chunks that lie whole in ``data``."""
-    pos, count = 8, 0
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from('<BQ', data, pos)
-        end = pos + 9 + length
-        if end > len(data):
-            break
-        if opcode == 0x06:                                    # Chunk
-            body = pos + 9 + 8 + 8 + 8 + 4
-            (clen,) = struct.unpack_from('<I', data, body)
-            body += 4 + clen
-            (rlen,) = struct.unpack_from('<Q', data, body)
-            rpos, rend = body + 8, body + 8 + rlen
-            while rpos < rend:
-                op, ln = struct.unpack_from('<BQ', data, rpos)
-                count += op == 0x05                           # Message
-                rpos += 9 + ln
-        elif opcode == 0x05:
-            count += 1
-        pos = end
-    return count
 
 
 @pytest.fixture(scope='module')
@@ -233,10 +209,10 @@ def test_chunks_closed_by_time_are_on_disk_before_close(tmp_path):
         w.write('/a', {'data': float(i)}, T0 + i * 100_000_000)
     # chunks [0, 1.0] and [1.1, 2.1] s are closed; 2.2 .. 2.4 s still open
     data = path.read_bytes()
-    assert _complete_chunk_messages(data) == 22
+    assert complete_chunk_messages(data) == 22
     assert not w.maybe_flush(T0 + 2_500_000_000)               # open chunk began at 2.2 s
     assert w.maybe_flush(T0 + 3_200_000_000)
-    assert _complete_chunk_messages(path.read_bytes()) == 25
+    assert complete_chunk_messages(path.read_bytes()) == 25
     w.close()
     assert bag_io.describe(path).chunk_count == 3
 
@@ -263,7 +239,7 @@ def test_recover_any_truncation(tmp_path):
         src.write_bytes(data[:cut])
         dst.unlink(missing_ok=True)
         report = bag_io.recover(src, dst)
-        expected = _complete_chunk_messages(data[:cut])
+        expected = complete_chunk_messages(data[:cut])
         assert report.messages_kept == expected, cut
         assert not report.source_finished
         summary = bag_io.describe(dst)                          # a finished, valid file
@@ -348,7 +324,7 @@ def test_cli_recover_and_inspect(tmp_path, capsys):
     fixed = tmp_path / 'fixed.mcap'
     assert cli_main(['recover', str(cut), str(fixed)]) == 0
     out = capsys.readouterr().out
-    n = _complete_chunk_messages(data[:len(data) // 2])
+    n = complete_chunk_messages(data[:len(data) // 2])
     assert f'{n} messages' in out and 'unfinished' in out
     assert cli_main(['inspect', '--json', str(fixed)]) == 0
     info = json.loads(capsys.readouterr().out)

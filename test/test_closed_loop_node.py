@@ -28,6 +28,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from support import wait_until
 
 pytestmark = pytest.mark.ros
 DT = 0.05
@@ -81,15 +82,6 @@ def closed_loop(context, plant_params=None, controller_params=None, name='baseli
         plant.destroy_node()
         ctrl.destroy_node()
         observer.node.destroy_node()
-
-
-def wait_until(cond, timeout=60.0):
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def by_step(inbox):

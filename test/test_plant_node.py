@@ -14,6 +14,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from support import wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -33,15 +34,6 @@ def spinning(context, *nodes):
         thread.join(timeout=5.0)
         for node in nodes:
             node.destroy_node()
-
-
-def wait_until(cond, timeout=30.0):
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def forcing(k):

@@ -19,6 +19,7 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from support import complete_chunk_messages
 
 pytestmark = pytest.mark.ros
 FAKE_NODE = '/test_param_source'
@@ -39,27 +40,6 @@ def _read(path):
         for conn, t, raw in reader.messages():
             out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
     return out
-
-
-def _complete_chunk_messages(data):
-    pos, count = 8, 0
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from('<BQ', data, pos)
-        end = pos + 9 + length
-        if end > len(data):
-            break
-        if opcode == 0x06:
-            body = pos + 9 + 28
-            (clen,) = struct.unpack_from('<I', data, body)
-            body += 4 + clen
-            (rlen,) = struct.unpack_from('<Q', data, body)
-            rpos, rend = body + 8, body + 8 + rlen
-            while rpos < rend:
-                op, ln = struct.unpack_from('<BQ', data, rpos)
-                count += op == 0x05
-                rpos += 9 + ln
-        pos = end
-    return count
 
 
 def test_records_exactly_what_was_published(ros_context, tmp_path):
@@ -215,7 +195,7 @@ def test_sigterm_finishes_the_file(ros_context, domain_id, tmp_path):
             pub.publish(Float64(data=float(i)))
             time.sleep(0.001)
         # wait until a time-closed chunk holds everything, then stop it with SIGTERM
-        assert _wait(lambda: _complete_chunk_messages(out.read_bytes()) == 200)
+        assert _wait(lambda: complete_chunk_messages(out.read_bytes()) == 200)
         proc.send_signal(signal.SIGTERM)
         log, _ = proc.communicate(timeout=30)
     finally:
@@ -240,7 +220,7 @@ def test_sigkill_then_recover_keeps_complete_chunks(ros_context, domain_id, tmp_
             pub.publish(Float64(data=float(i)))
             time.sleep(0.002)
         # the 0.5 s chunk limit closes (and flushes) a chunk holding all of them
-        assert _wait(lambda: _complete_chunk_messages(out.read_bytes()) == first)
+        assert _wait(lambda: complete_chunk_messages(out.read_bytes()) == first)
         for i in range(first, first + 100):                  # these stay in the open chunk
             pub.publish(Float64(data=float(i)))
         proc.send_signal(signal.SIGKILL)
@@ -253,7 +233,7 @@ def test_sigkill_then_recover_keeps_complete_chunks(ros_context, domain_id, tmp_
     assert proc.returncode == -signal.SIGKILL
     with pytest.raises(bag_io.BagError, match='unfinished'):
         bag_io.describe(out)
-    in_chunks = _complete_chunk_messages(out.read_bytes())
+    in_chunks = complete_chunk_messages(out.read_bytes())
     fixed = tmp_path / 'fixed.mcap'
     report = bag_io.recover(out, fixed)
     assert not report.source_finished
@@ -267,7 +247,7 @@ def _wait_count(path, n, quiet=5.0, timeout=90.0):
     deadline = time.monotonic() + timeout
     count, changed = -1, time.monotonic()
     while time.monotonic() < deadline:
-        now = _complete_chunk_messages(path.read_bytes())
+        now = complete_chunk_messages(path.read_bytes())
         if now >= n:
             return now
         if now != count:

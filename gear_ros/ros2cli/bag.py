@@ -96,12 +96,7 @@ def add_arguments(parser):
     parser.set_defaults(_verbs_parser=parser)
 
 
-def main(args):
-    """Run the selected verb, or print the command help."""
-    if getattr(args, '_verb_main', None) is None:
-        args._verbs_parser.print_help()
-        return 0
-    return args._verb_main(args)
+main = base.run_verb      # the selected verb, or the command help
 
 
 # --- record -----------------------------------------------------------------------------------

@@ -16,6 +16,14 @@ SERVICE_WAIT = 5.0           # ros2param.api.busy_wait_client
 HIDDEN_PREFIX = '_'
 
 
+def run_verb(args):
+    """Run the verb the command line selected, or print the command's help (exit code 0)."""
+    if getattr(args, '_verb_main', None) is None:
+        args._verbs_parser.print_help()
+        return 0
+    return args._verb_main(args)
+
+
 def non_negative_float(text):
     """Argparse type: a float >= 0."""
     try:

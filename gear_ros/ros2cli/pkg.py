@@ -1,7 +1,7 @@
 """``ros2 pkg executables|list|prefix``: read the ament index (no rclpy)."""
 import os
 
-from gear_ros.ros2cli import ament
+from gear_ros.ros2cli import ament, base
 
 
 def add_arguments(parser):
@@ -22,12 +22,7 @@ def add_arguments(parser):
     parser.set_defaults(_verbs_parser=parser)
 
 
-def main(args):
-    """Run the selected verb, or print the command help."""
-    if getattr(args, '_verb_main', None) is None:
-        args._verbs_parser.print_help()
-        return 0
-    return args._verb_main(args)
+main = base.run_verb      # the selected verb, or the command help
 
 
 def _executables(args):

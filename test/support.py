@@ -3,13 +3,13 @@ import struct
 import time
 
 
-def wait_until(cond, timeout=60.0):
-    """Poll ``cond`` every 10 ms; return True once it holds, False after ``timeout`` s."""
+def wait_until(cond, timeout=60.0, poll=0.01):
+    """Poll ``cond`` every ``poll`` s; return True once it holds, False after ``timeout`` s."""
     end = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > end:
             return False
-        time.sleep(0.01)
+        time.sleep(poll)
     return True
 
 

@@ -12,6 +12,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from support import wait_until
 
 pytestmark = pytest.mark.ros
 DT = 0.01
@@ -157,9 +158,4 @@ def test_rejected_set_keeps_forces_accepted_set_applies_next_force(ros_context):
 
 
 def _wait(cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.005)
-    return True
+    return wait_until(cond, timeout, poll=0.005)

@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from support import complete_chunk_messages
+from support import complete_chunk_messages, wait_until
 
 pytestmark = pytest.mark.ros
 FAKE_NODE = '/test_param_source'
@@ -177,12 +177,7 @@ def _publisher(ros_context):
 
 
 def _wait(cond, timeout=30.0):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
-    return True
+    return wait_until(cond, timeout, poll=0.05)
 
 
 def test_sigterm_finishes_the_file(ros_context, domain_id, tmp_path):

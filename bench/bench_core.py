@@ -25,7 +25,7 @@ from gear_ros.core import frequency_sweep, load_scenario, solve, with_updates
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-from reference import build_jitcdde, jitcdde_steady, JitcddeReference  # noqa: E402
+from reference import build_jitcdde, jitcdde_sweep, JitcddeReference  # noqa: E402
 
 PERIODS = 200
 SIGMA = np.linspace(-0.3, 0.3, 41)
@@ -120,17 +120,9 @@ def sweep(module, repeats):
 
     t_ours, cpu_ours, (up, down) = _best(both, repeats)
     t0 = time.perf_counter()
-    jit = {}
-    for direction, order in (('up', range(SIGMA.size)), ('down', range(SIGMA.size)[::-1])):
-        ref, amp = None, np.full(SIGMA.size, np.nan)
-        for i in order:
-            p = with_updates(plant, sigma=float(SIGMA[i]))
-            if ref is None:
-                ref = JitcddeReference(module, p, ctrl, rtol=1e-8, atol=1e-8)
-            else:
-                ref.set_omega(p.omega)
-            amp[i], _, _ = jitcdde_steady(ref, samples_per_period=100)
-        jit[direction] = amp
+    jit = {direction: jitcdde_sweep(module, plant, ctrl, SIGMA, direction, 1e-8,
+                                    samples_per_period=100)[0]
+           for direction in ('up', 'down')}
     t_jit = time.perf_counter() - t0
     diff = max(np.max(np.abs(up.amplitude / jit['up'] - 1)),
                np.max(np.abs(down.amplitude / jit['down'] - 1)))

@@ -367,6 +367,7 @@ class PlantNode(Node):
         A command that arrived after ``due`` (the plant was behind) counts as late, like one
         that never came: the force held is the newest one that was there in time.
         """
+        newest = None                                # set when the command is late
         with self._lock:
             entry = self._commands.pop(k, None)
             self._next_needed = k + 1
@@ -378,15 +379,16 @@ class PlantNode(Node):
                 self.stats['late'] += 1
                 if len(self.late_steps) < LATE_KEPT:
                     self.late_steps.append(k)
-                self.get_logger().warning(
-                    f'command for t = {k * self._dt:.6g} late (step {k}, '
-                    f'{1e3 * (time.monotonic() - due):.1f} ms after its deadline; newest command '
-                    f'for step {max(self._commands, default=self._held_step)}): holding '
-                    f'u = {self._held:.6g}', throttle_duration_sec=1.0)
+                newest = max(self._commands, default=self._held_step)
             u = self._held
             age = k - self._held_step
             if too_late:                             # the newest command: held from now on
                 self._held, self._held_step = entry[0], k
+        if newest is not None:
+            self.get_logger().warning(
+                f'command for t = {k * self._dt:.6g} late (step {k}, '
+                f'{1e3 * (time.monotonic() - due):.1f} ms after its deadline; newest command '
+                f'for step {newest}): holding u = {u:.6g}', throttle_duration_sec=1.0)
         if entry is not None:
             self._leads[self._n_leads % LEADS_KEPT] = due - entry[1]
             self._n_leads += 1

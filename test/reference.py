@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 import shutil
 
-from gear_ros.core import DelayBuffer
+from gear_ros.core import DelayBuffer, with_updates
 import numpy as np
 from scipy.optimize import brentq
 
@@ -232,6 +232,25 @@ def jitcdde_steady(ref, min_periods=20, max_periods=600, tol=1e-5, settle=4,
                 break
     hi, lo = max(his[-settle:]), min(los[-settle:])
     return 0.5 * (hi - lo), 0.5 * (hi + lo), len(his)
+
+
+def jitcdde_sweep(module, plant, ctrl, sigma, direction, rtol, **steady):
+    """
+    Do ``frequency_sweep``'s work with jitcdde: one reference, each point continuing the last.
+
+    Returns arrays ``(amplitude, mean)`` indexed like ``sigma``.
+    """
+    amp, mean = np.full(len(sigma), np.nan), np.full(len(sigma), np.nan)
+    order = range(len(sigma)) if direction == 'up' else reversed(range(len(sigma)))
+    ref = None
+    for i in order:
+        p = with_updates(plant, sigma=float(sigma[i]))
+        if ref is None:
+            ref = JitcddeReference(module, p, ctrl, rtol=rtol, atol=rtol)
+        else:
+            ref.set_omega(p.omega)
+        amp[i], mean[i], _ = jitcdde_steady(ref, **steady)
+    return amp, mean
 
 
 def _parabolic_extreme(x, i):

@@ -5,8 +5,7 @@ from gear_ros.core import (frequency_sweep, load_scenario, NO_CONTROL, PlantPara
                            steady_amplitude, steady_batch, with_updates)
 import numpy as np
 import pytest
-from reference import (build_jitcdde, jitcdde_steady, JitcddeReference, linear_amplitude,
-                       linear_mean)
+from reference import build_jitcdde, jitcdde_sweep, linear_amplitude, linear_mean
 
 LINEAR = PlantParams(d2=0.0, kf=0.0)
 SIGMAS = np.array([-0.3, -0.1, 0.0, 0.05, 0.2])
@@ -79,17 +78,10 @@ def test_sweep_continuation_matches_jitcdde(jitcdde_module):
     sig = np.linspace(-0.05, 0.25, 5)
     for direction in ('up', 'down'):
         ours = frequency_sweep(plant, NO_CONTROL, sig, direction=direction)
-        order = range(sig.size) if direction == 'up' else reversed(range(sig.size))
-        ref = None
-        for i in order:
-            p = with_updates(plant, sigma=float(sig[i]))
-            if ref is None:
-                ref = JitcddeReference(jitcdde_module, p, NO_CONTROL, rtol=1e-9, atol=1e-9)
-            else:
-                ref.set_omega(p.omega)
-            amp, mean, _ = jitcdde_steady(ref)
-            assert ours.amplitude[i] == pytest.approx(amp, rel=2e-4), (direction, sig[i])
-            assert ours.mean[i] == pytest.approx(mean, abs=2e-4 * amp), (direction, sig[i])
+        amp, mean = jitcdde_sweep(jitcdde_module, plant, NO_CONTROL, sig, direction, 1e-9)
+        for i in range(sig.size):
+            assert ours.amplitude[i] == pytest.approx(amp[i], rel=2e-4), (direction, sig[i])
+            assert ours.mean[i] == pytest.approx(mean[i], abs=2e-4 * amp[i]), (direction, sig[i])
 
 
 def test_divergent_cases_give_nan_not_garbage():

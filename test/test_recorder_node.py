@@ -1,4 +1,5 @@
 """Recorder node on a real ROS graph: in-process, and as a process stopped by SIGTERM/SIGKILL."""
+import contextlib
 from pathlib import Path
 import signal
 import struct
@@ -167,6 +168,19 @@ def _start_recorder(out, domain_id, topic='/test/seq'):
         text=True)
 
 
+@contextlib.contextmanager
+def _recorder(node, out, domain_id, topic='/test/seq'):
+    """Yield a recorder process; afterwards kill it if still running and destroy ``node``."""
+    proc = _start_recorder(out, domain_id, topic)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        node.destroy_node()
+
+
 def _publisher(ros_context):
     node = rclpy.create_node('test_seq_publisher', context=ros_context)
     pub = node.create_publisher(Float64, '/test/seq', QoSProfile(
@@ -183,8 +197,7 @@ def _wait(cond, timeout=30.0):
 def test_sigterm_finishes_the_file(ros_context, domain_id, tmp_path):
     out = tmp_path / 'term.mcap'
     node, pub, executor = _publisher(ros_context)
-    proc = _start_recorder(out, domain_id)
-    try:
+    with _recorder(node, out, domain_id) as proc:
         assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 60.0)
         for i in range(200):
             pub.publish(Float64(data=float(i)))
@@ -193,11 +206,6 @@ def test_sigterm_finishes_the_file(ros_context, domain_id, tmp_path):
         assert _wait(lambda: complete_chunk_messages(out.read_bytes()) == 200)
         proc.send_signal(signal.SIGTERM)
         log, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        node.destroy_node()
     assert proc.returncode == 0, log
     assert 'wrote 200 messages' in log
     bag_io.check_bag(out)                                  # finished: footer and summary
@@ -207,8 +215,7 @@ def test_sigterm_finishes_the_file(ros_context, domain_id, tmp_path):
 def test_sigkill_then_recover_keeps_complete_chunks(ros_context, domain_id, tmp_path):
     out = tmp_path / 'killed.mcap'
     node, pub, executor = _publisher(ros_context)
-    proc = _start_recorder(out, domain_id)
-    try:
+    with _recorder(node, out, domain_id) as proc:
         assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 60.0)
         first = 150
         for i in range(first):
@@ -220,11 +227,6 @@ def test_sigkill_then_recover_keeps_complete_chunks(ros_context, domain_id, tmp_
             pub.publish(Float64(data=float(i)))
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        node.destroy_node()
     assert proc.returncode == -signal.SIGKILL
     with pytest.raises(bag_io.BagError, match='unfinished'):
         bag_io.describe(out)
@@ -263,8 +265,7 @@ def test_burst_is_recorded_completely(ros_context, domain_id, tmp_path):
         depth=n, reliability=ReliabilityPolicy.RELIABLE))
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    proc = _start_recorder(out, domain_id, '/test/burst')
-    try:
+    with _recorder(node, out, domain_id, '/test/burst') as proc:
         assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 60.0)
         msg = JointState(name=['gear_mesh'], position=[0.5], velocity=[0.0], effort=[0.0])
         for i in range(n):
@@ -273,11 +274,6 @@ def test_burst_is_recorded_completely(ros_context, domain_id, tmp_path):
         _wait_count(out, n)
         proc.send_signal(signal.SIGINT)
         log, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        node.destroy_node()
     assert proc.returncode == 0, log
     seqs = [struct.unpack_from('<i', m.data, 4)[0]
             for m in bag_io.iter_raw(out, topics=['/test/burst'])]

@@ -61,6 +61,15 @@ def rrd_verify(*paths):
                           capture_output=True, text=True, timeout=60)
 
 
+def assert_states(path, t, wall, x, v, u):
+    """Assert that the .rrd holds x, x' and u exactly, on both timelines."""
+    for entity, expected in (('/gear/x', x), ('/gear/v', v), ('/gear/u', u)):
+        sim, w, values = read_scalars(path, entity)
+        np.testing.assert_array_equal(sim, t)
+        np.testing.assert_array_equal(w, wall)
+        np.testing.assert_array_equal(values, expected)
+
+
 def test_batched_samples_read_back_exactly(tmp_path):
     path = tmp_path / 'batched.rrd'
     rec = open_recording(save=path, recording_id='batched')
@@ -70,11 +79,7 @@ def test_batched_samples_read_back_exactly(tmp_path):
     sink.log_samples(t[:1000], x[:1000], v[:1000], u[:1000], wall[:1000])
     sink.log_samples(t[1000:], x[1000:], v[1000:], u[1000:], wall[1000:])
     close_recording(rec)
-    for entity, expected in (('/gear/x', x), ('/gear/v', v), ('/gear/u', u)):
-        sim, w, values = read_scalars(path, entity)
-        np.testing.assert_array_equal(sim, t)
-        np.testing.assert_array_equal(w, wall)
-        np.testing.assert_array_equal(values, expected)
+    assert_states(path, t, wall, x, v, u)
     assert RrdReader(path).blueprints(), 'the default blueprint is in the file'
     result = rrd_verify(path)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -112,11 +117,7 @@ def test_per_message_path_flushes_by_count_and_by_time(tmp_path):
     sink.flush()
     assert sink.pending == 0
     close_recording(rec)
-    for entity, expected in (('/gear/x', x), ('/gear/v', v), ('/gear/u', u)):
-        sim, w, values = read_scalars(path, entity)
-        np.testing.assert_array_equal(sim, t)
-        np.testing.assert_array_equal(w, wall)
-        np.testing.assert_array_equal(values, expected)
+    assert_states(path, t, wall, x, v, u)
     sim, w, values = read_scalars(path, '/gear/u_cmd')
     np.testing.assert_array_equal(sim, t[130:])
     np.testing.assert_array_equal(w, wall[130:] + 5)
@@ -374,11 +375,7 @@ def test_to_rerun_writes_exact_values(run_mcap, tmp_path, capsys):
     out = tmp_path / 'run.rrd'
     assert cli_main(['to-rerun', str(path), '-o', str(out)]) == 0
     assert '2000 state samples' in capsys.readouterr().out
-    for entity, expected in (('/gear/x', x), ('/gear/v', v), ('/gear/u', u)):
-        sim, wall, values = read_scalars(out, entity)
-        np.testing.assert_array_equal(sim, t)
-        np.testing.assert_array_equal(wall, log)
-        np.testing.assert_array_equal(values, expected)
+    assert_states(out, t, log, x, v, u)
     sim, wall, values = read_scalars(out, '/gear/u_cmd')
     np.testing.assert_array_equal(sim, t + 1)
     np.testing.assert_array_equal(wall, log + 5)

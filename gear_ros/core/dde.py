@@ -24,8 +24,7 @@ Time is ``k * dt`` (never accumulated), so runs are reproducible step for step.
 from dataclasses import dataclass
 import math
 
-from gear_ros.core.history import (buf_push, buf_set_accel, capacity_for, grid_tap, grid_v,
-                                   grid_x, tap_v, tap_x)
+from gear_ros.core.history import buf_push, buf_set_accel, capacity_for, grid_tap, tap_v, tap_x
 from gear_ros.core.params import NO_CONTROL, validate_controller, validate_plant
 from numba import njit
 import numpy as np
@@ -89,12 +88,9 @@ def _delayed(P, bx, bv, ba, meta, c, x, v):
     The delayed state comes from the history (samples at ``k dt``); a zero delay uses the
     current stage state ``(x, v)``.
     """
-    if P[ENABLED] == 0.0:
-        return 0.0
     h = P[DT]
-    xd = x if P[TAUD] == 0.0 else grid_x(bx, bv, meta, c - P[TAUD] / h, h)
-    vd = v if P[TAUV] == 0.0 else grid_v(bv, ba, meta, c - P[TAUV] / h, h)
-    return _feedback(P, xd, vd)
+    taps = (grid_tap(c - P[TAUD] / h, h), grid_tap(c - P[TAUV] / h, h))
+    return _delayed_at(P, bx, bv, ba, meta[0], taps, x, v)
 
 
 @njit(cache=True, inline='always')

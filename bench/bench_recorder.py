@@ -12,8 +12,9 @@ publisher runs, per message recorded (start-up excluded); ``pub us/msg``: publis
 drops track other load).
 
 A reliable writer can repair a lost sample only while it still holds it, and this VM stalls a
-CPU for 50-250 ms now and then: a receive thread descheduled for longer than the writer's
-history lasts loses samples in the middleware, not in the recorder. The default publisher
+process for up to hundreds of ms now and then (``bench_stalls.py``): a receive thread
+descheduled for longer than the writer's history lasts loses samples in the middleware, not in
+the recorder. The default publisher
 history therefore holds the same span as the loop's topics do (``GEAR_QOS``: 4000 samples,
 4 s at 1 kHz): 4 s of messages at the offered rate. ``--pub-depth N`` sets it (e.g. 4000, the
 loop's depth itself: 0.2 s at 20k/s). ``--baseline FILE`` also runs another recorder

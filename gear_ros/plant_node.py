@@ -15,8 +15,9 @@ Modes (``mode``, read-only):
 * ``realtime``: a loop thread paces steps by the wall clock at ``rate_hz`` steps per second
   (absolute deadlines ``t_start + n / rate_hz``; a step may run up to 1 ms early, so at
   1 kHz the thread wakes every other step). After a stall of the process or the VM (on this
-  2-core VM even a bare sleep loop stalls for 50-230 ms now and then) the missed steps are
-  caught up as fast as possible while the commands held can cover them; a step that starts
+  2-core VM a bare sleep loop stalls for tens of ms, the plant for up to hundreds, now and
+  then: ``bench/bench_stalls.py``) the missed steps are caught up as fast as possible while
+  the commands held can cover them; a step that starts
   further behind than ``max_lag`` (auto: half the lead of the newest command held, the slack
   the controller's lookahead leaves) restarts the schedule from now instead: sim time pauses
   for the stall, like a simulator whose real-time factor drops, and the controller keeps its

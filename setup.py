@@ -8,11 +8,11 @@ package_name = 'gear_ros'
 
 # Executables for `ros2 run gear_ros <exe>`; gear_ros.ament_layout mirrors them for pip installs.
 NODE_EXECUTABLES = {
-    'plant': 'gear_ros.plant_node:main',
-    'controller': 'gear_ros.controller_node:main',
-    'recorder': 'gear_ros.recorder_node:main',
-    'replayer': 'gear_ros.replayer_node:main',
-    'rerun_bridge': 'gear_ros.rerun_bridge_node:main',
+    'plant': 'gear_ros.nodes.plant:main',
+    'controller': 'gear_ros.nodes.controller:main',
+    'recorder': 'gear_ros.nodes.recorder:main',
+    'replayer': 'gear_ros.nodes.replayer:main',
+    'rerun_bridge': 'gear_ros.nodes.rerun_bridge:main',
 }
 
 setup(

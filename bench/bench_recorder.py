@@ -1,7 +1,7 @@
 """
 Recorder throughput from live topics: offered rate vs recorded rate and drops (target 20k/s).
 
-For each offered rate a fresh recorder process (``python -m gear_ros.recorder_node``) and a
+For each offered rate a fresh recorder process (``python -m gear_ros.nodes.recorder``) and a
 publisher process (this script with ``--publish``) run in their own LOCALHOST domain. The
 publisher floods ``sensor_msgs/JointState`` (reliable, keep-last ``--pub-depth``; a sequence
 number in ``header.stamp.sec``) at the rate for ``--seconds``; then the
@@ -99,7 +99,7 @@ def run_rate(rate, seconds, workdir, depth=None, pub_depth=1000, recorder=None):
     tag = 'current' if recorder is None else Path(recorder).stem
     out = Path(workdir) / f'bench_{tag}_{rate}_{depth}.mcap'
     out.unlink(missing_ok=True)
-    cmd = [PY] + (['-m', 'gear_ros.recorder_node'] if recorder is None else [str(recorder)])
+    cmd = [PY] + (['-m', 'gear_ros.nodes.recorder'] if recorder is None else [str(recorder)])
     with domain_coordinator.domain_id() as domain_id:
         env = ros_env(domain_id=domain_id)
         rec = subprocess.Popen(

@@ -12,8 +12,9 @@ import sys
 import tempfile
 import time
 
-from gear_ros import bag_io, topics
+from gear_ros import topics
 from gear_ros.cli import to_rerun
+from gear_ros.io import bag_io
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 import numpy as np

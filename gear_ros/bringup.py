@@ -17,7 +17,6 @@ ROS-free.
 import collections
 import contextlib
 import copy
-import importlib
 import os
 from pathlib import Path
 import signal
@@ -30,8 +29,8 @@ from gear_ros import rosenv, topics
 from gear_ros.core import scenario_path
 
 PLANT, CONTROLLER, RECORDER, RERUN_BRIDGE = 'plant', 'controller', 'recorder', 'rerun_bridge'
-MODULES = {PLANT: 'gear_ros.plant_node', CONTROLLER: 'gear_ros.controller_node',
-           RECORDER: 'gear_ros.recorder_node', RERUN_BRIDGE: 'gear_ros.rerun_bridge_node'}
+MODULES = {PLANT: 'gear_ros.nodes.plant', CONTROLLER: 'gear_ros.nodes.controller',
+           RECORDER: 'gear_ros.nodes.recorder', RERUN_BRIDGE: 'gear_ros.nodes.rerun_bridge'}
 NODE_NAMES = {PLANT: 'gear_plant', CONTROLLER: 'gear_controller'}
 MODES = ('realtime', 'lockstep', 'fast')
 
@@ -206,12 +205,6 @@ def _terminate(procs, sigint_timeout, sigterm_timeout):
     return {name: p.poll() for name, p in procs.items()}
 
 
-def message_class(type_name):
-    """Return the class of ``'pkg/msg/Type'``."""
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-
-
 class RosClient:
     """
     A small rclpy node on ``domain_id`` for parameters, the reset service and topic reads.
@@ -316,7 +309,7 @@ class RosClient:
                 return inbox
             inbox = self._inboxes[topic] = collections.deque(maxlen=keep)
             listeners = self._listeners[topic] = []
-        from gear_ros import qos
+        from gear_ros.nodes import qos
         profile = copy.copy({topics.DIAGNOSTICS: qos.DIAGNOSTICS_QOS,
                              topics.CLOCK: qos.CLOCK_QOS}.get(topic, qos.GEAR_QOS))
         profile.depth = max(profile.depth, depth)
@@ -326,7 +319,7 @@ class RosClient:
             for listener in list(listeners):
                 listener(msg)
 
-        self.node.create_subscription(message_class(topics.TYPES[topic]), topic, on_message,
+        self.node.create_subscription(topics.message_class(topics.TYPES[topic]), topic, on_message,
                                       profile)
         return inbox
 

@@ -4,8 +4,8 @@ import json
 import math
 from pathlib import Path
 
-from gear_ros import bag_io
 from gear_ros.cli import main as cli_main
+from gear_ros.io import bag_io
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory

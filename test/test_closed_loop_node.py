@@ -16,13 +16,14 @@ import sys
 import threading
 import time
 
-from gear_ros import conversions, topics
+from gear_ros import topics
 from gear_ros.bringup import Bringup, RosClient
-from gear_ros.controller_node import ControllerNode
 from gear_ros.core import (DDEStepper, load_scenario, NO_CONTROL, solve, steady_amplitude,
                            with_updates)
-from gear_ros.plant_node import PlantNode
-from gear_ros.qos import GEAR_QOS
+from gear_ros.nodes import conversions
+from gear_ros.nodes.controller import ControllerNode
+from gear_ros.nodes.plant import PlantNode
+from gear_ros.nodes.qos import GEAR_QOS
 import numpy as np
 import pytest
 import rclpy
@@ -439,7 +440,7 @@ def test_killed_controller_falls_back_to_zero_force_and_resumes(domain_id):
 
 
 def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
-    from gear_ros import bag_io
+    from gear_ros.io import bag_io
     from gear_ros.rosenv import ros_env
     out = tmp_path / 'run.mcap'
     cmd = [sys.executable, '-m', 'gear_ros.cli', 'bringup', '--scenario', 'baseline',
@@ -465,7 +466,7 @@ def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
                              timeout=60)
         assert bad.returncode == 2 and why in bad.stderr, (argv, bad.stderr)
         assert len(bad.stderr.strip().splitlines()) == 1
-    bad = subprocess.run([sys.executable, '-m', 'gear_ros.plant_node'],
+    bad = subprocess.run([sys.executable, '-m', 'gear_ros.nodes.plant'],
                          env={**ros_env(domain_id=domain_id), 'GEAR_ROS_CPUS': '0,999'},
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [

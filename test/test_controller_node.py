@@ -4,10 +4,11 @@ import math
 import threading
 import time
 
-from gear_ros import conversions, topics
-from gear_ros.controller_node import ControllerNode
+from gear_ros import topics
 from gear_ros.core import ControllerParams, DelayBuffer, PlantParams
-from gear_ros.qos import GEAR_QOS
+from gear_ros.nodes import conversions
+from gear_ros.nodes.controller import ControllerNode
+from gear_ros.nodes.qos import GEAR_QOS
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor

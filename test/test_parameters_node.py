@@ -2,10 +2,10 @@
 from dataclasses import dataclass
 import math
 
-from gear_ros.controller_node import ControllerNode, MAX_STEPS
 from gear_ros.core import PlantParams
-from gear_ros.parameters import check_fields, param, ParamGate
-from gear_ros.plant_node import PlantNode
+from gear_ros.nodes.controller import ControllerNode, MAX_STEPS
+from gear_ros.nodes.parameters import check_fields, param, ParamGate
+from gear_ros.nodes.plant import PlantNode
 import pytest
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException

@@ -4,11 +4,12 @@ import math
 import threading
 import time
 
-from gear_ros import conversions, topics
+from gear_ros import topics
 from gear_ros.bringup import RosClient
 from gear_ros.core import DDEStepper, NO_CONTROL, PlantParams, with_updates
-from gear_ros.plant_node import PlantNode
-from gear_ros.qos import GEAR_QOS
+from gear_ros.nodes import conversions
+from gear_ros.nodes.plant import PlantNode
+from gear_ros.nodes.qos import GEAR_QOS
 import numpy as np
 import pytest
 import rclpy

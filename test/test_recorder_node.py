@@ -7,8 +7,8 @@ import subprocess
 import sys
 import time
 
-from gear_ros import bag_io
-from gear_ros.recorder_node import main, RecorderNode, subscription_qos
+from gear_ros.io import bag_io
+from gear_ros.nodes.recorder import main, RecorderNode, subscription_qos
 from gear_ros.rosenv import ros_env
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
@@ -162,7 +162,7 @@ def test_main_bad_arguments(tmp_path, capsys, argv, text):
 
 def _start_recorder(out, domain_id, topic='/test/seq'):
     return subprocess.Popen(
-        [sys.executable, '-m', 'gear_ros.recorder_node', '-o', str(out), '--topics', topic,
+        [sys.executable, '-m', 'gear_ros.nodes.recorder', '-o', str(out), '--topics', topic,
          '--chunk-seconds', '0.5'],
         env=ros_env(domain_id=domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)

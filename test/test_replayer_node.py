@@ -3,8 +3,8 @@ import subprocess
 import sys
 import time
 
-from gear_ros import bag_io
-from gear_ros.replayer_node import main, ReplayerNode
+from gear_ros.io import bag_io
+from gear_ros.nodes.replayer import main, ReplayerNode
 from gear_ros.rosenv import ros_env
 import pytest
 import rclpy

@@ -12,9 +12,9 @@ import warnings
 
 from gear_ros import rosenv, topics
 from gear_ros.core import ControllerParams
-from gear_ros.qos import GEAR_QOS
-from gear_ros.rerun_bridge_node import RerunBridgeNode
-from gear_ros.rerun_sink import close_recording, open_recording
+from gear_ros.io.rerun_sink import close_recording, open_recording
+from gear_ros.nodes.qos import GEAR_QOS
+from gear_ros.nodes.rerun_bridge import RerunBridgeNode
 import numpy as np
 import pytest
 import rclpy
@@ -155,7 +155,7 @@ def test_signal_closes_the_rrd(domain_id, tmp_path, signum):
     env = rosenv.ros_env(domain_id=domain_id)
     env['CI'] = '1'
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'gear_ros.rerun_bridge_node', '--save', str(path),
+        [sys.executable, '-m', 'gear_ros.nodes.rerun_bridge', '--save', str(path),
          '--ros-args', '--log-level', 'warn'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     context = rclpy.context.Context()

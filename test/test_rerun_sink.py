@@ -6,12 +6,13 @@ import sys
 import time
 import warnings
 
-from gear_ros import bag_io, topics
+from gear_ros import topics
 from gear_ros.cli import main as cli_main
 from gear_ros.cli import to_rerun
 from gear_ros.core import ControllerParams, multiple_scales, PlantParams
-from gear_ros.rerun_sink import (analytic_strips, close_recording, open_recording,
-                                 parameter_event_values, RerunSink)
+from gear_ros.io import bag_io
+from gear_ros.io.rerun_sink import (analytic_strips, close_recording, open_recording,
+                                    parameter_event_values, RerunSink)
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader

@@ -22,10 +22,12 @@ import sys
 import threading
 import time
 
-from gear_ros import bag_io, conversions, topics
+from gear_ros import topics
 from gear_ros.core import (ControllerParams, field_info, load_scenario, solve, steady_amplitude,
                            with_updates)
-from gear_ros.qos import GEAR_QOS
+from gear_ros.io import bag_io
+from gear_ros.nodes import conversions
+from gear_ros.nodes.qos import GEAR_QOS
 from gear_ros.rosenv import ros_env
 import pytest
 import yaml

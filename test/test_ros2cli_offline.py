@@ -249,7 +249,7 @@ def test_bag_play_maps_to_the_replayer():
 
 
 def _write_bag(path):
-    bag_io = pytest.importorskip('gear_ros.bag_io')
+    bag_io = pytest.importorskip('gear_ros.io.bag_io')
     from std_msgs.msg import Float64
     with bag_io.Ros2McapWriter(str(path)) as writer:
         writer.add_topic('/gear/te', 'std_msgs/msg/Float64')

@@ -305,7 +305,7 @@ def test_node_list_and_info(graph):
 
 
 def test_bag_record_folder_and_info(graph, tmp_path):
-    pytest.importorskip('gear_ros.recorder_node')
+    pytest.importorskip('gear_ros.nodes.recorder')
     out = tmp_path / 'run'
     process = graph.popen('bag', 'record', '/joint_states', '-o', str(out))
     try:

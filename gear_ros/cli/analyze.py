@@ -21,8 +21,9 @@ ROS-free.
 import json
 import math
 
-from gear_ros import bag_io, topics
+from gear_ros import topics
 from gear_ros.cli import UsageError
+from gear_ros.io import bag_io
 import numpy as np
 
 NAME = 'analyze'

@@ -54,8 +54,8 @@ def run_loop(args):
     """Run the closed-loop demo; return a dict of what was measured."""
     from gear_ros import topics
     from gear_ros.bringup import Bringup, NODE_NAMES, RosClient
-    from gear_ros.conversions import state_from_msg
     from gear_ros.core import load_scenario, solve, with_updates
+    from gear_ros.nodes.conversions import state_from_msg
     plant, ctrl = load_scenario(args.scenario)
     period = plant.forcing_period
     phase = args.periods * period

@@ -2,8 +2,8 @@
 import datetime
 import json
 
-from gear_ros import bag_io
 from gear_ros.cli import UsageError
+from gear_ros.io import bag_io
 
 NAME = 'inspect'
 HELP = 'Show what an MCAP recording holds: topics, counts, duration, parameter changes.'

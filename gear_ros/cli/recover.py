@@ -1,8 +1,8 @@
 """``gear-ros recover SRC DST``: rebuild a finished MCAP from a truncated one (ROS-free)."""
 import json
 
-from gear_ros import bag_io
 from gear_ros.cli import UsageError
+from gear_ros.io import bag_io
 
 NAME = 'recover'
 HELP = 'Rebuild a valid MCAP from one cut short (recorder killed, power loss).'

@@ -4,7 +4,7 @@
 Reading: by default through Rerun's own MCAP reader (``rerun.chunk.McapReader``, decoder
 ``ros2_reflection``: the complete CDR decode in Rust, handed over as Arrow arrays), about 30x
 faster than decoding message by message with mcap_ros2 (``--reader mcap_ros2``, through
-:mod:`gear_ros.bag_io`; see ``bench/bench_to_rerun.py``), which stays as the reference the
+:mod:`gear_ros.io.bag_io`; see ``bench/bench_to_rerun.py``), which stays as the reference the
 tests compare against. JointState values are element 0 of each array (NaN when empty).
 Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes.
 """
@@ -13,8 +13,9 @@ from pathlib import Path
 import re
 from typing import List, Tuple
 
-from gear_ros import bag_io, topics
+from gear_ros import topics
 from gear_ros.cli import UsageError
+from gear_ros.io import bag_io
 import numpy as np
 
 NAME = 'to-rerun'
@@ -132,7 +133,7 @@ def _read_rerun(path, wanted):
 
 
 def _event(event):
-    from gear_ros.rerun_sink import parameter_event_values
+    from gear_ros.io.rerun_sink import parameter_event_values
     return parameter_event_values(event)
 
 
@@ -178,7 +179,7 @@ def _read_mcap_ros2(path, wanted):
 
 def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_interval_s=None):
     """Log ``run`` into the ``.rrd`` file ``output``; return the :class:`RerunSink` (counts)."""
-    from gear_ros.rerun_sink import close_recording, open_recording, RerunSink
+    from gear_ros.io.rerun_sink import close_recording, open_recording, RerunSink
     rec = open_recording(save=output, recording_id=recording_id)
     try:
         sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s)

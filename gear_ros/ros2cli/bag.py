@@ -134,7 +134,7 @@ def record_plan(args):
 
 def metadata_dict(summary, relative_file, ros_distro=ROS_DISTRO):
     """Return the rosbag2 v9 ``metadata.yaml`` document for a one-file bag."""
-    from gear_ros import bag_io
+    from gear_ros.io import bag_io
     topics = []
     for topic in summary.topics:
         topics.append({
@@ -170,7 +170,7 @@ def metadata_dict(summary, relative_file, ros_distro=ROS_DISTRO):
 
 def write_metadata(folder, mcap_path):
     """Describe ``mcap_path`` and write ``folder/metadata.yaml``; return its path."""
-    from gear_ros import bag_io
+    from gear_ros.io import bag_io
     summary = bag_io.describe(mcap_path)
     document = metadata_dict(summary, os.path.relpath(mcap_path, folder))
     path = os.path.join(folder, METADATA)
@@ -184,9 +184,9 @@ def _record(args):
     from gear_ros import rosenv
     rosenv.apply_defaults()
     try:
-        from gear_ros import recorder_node
+        from gear_ros.nodes import recorder as recorder_node
     except ImportError as exc:
-        return error(f'Recording needs gear_ros.recorder_node: {exc}')
+        return error(f'Recording needs gear_ros.nodes.recorder: {exc}')
     if folder is not None:
         os.makedirs(folder)
     try:
@@ -198,7 +198,7 @@ def _record(args):
     if rc not in (0, None):
         return rc
     if folder is not None:
-        from gear_ros import bag_io
+        from gear_ros.io import bag_io
         try:
             write_metadata(folder, mcap_path)
         except bag_io.BagError as exc:
@@ -264,9 +264,9 @@ def _play(args):
     from gear_ros import rosenv
     rosenv.apply_defaults()
     try:
-        from gear_ros import replayer_node
+        from gear_ros.nodes import replayer as replayer_node
     except ImportError as exc:
-        return error(f'Playback needs gear_ros.replayer_node: {exc}')
+        return error(f'Playback needs gear_ros.nodes.replayer: {exc}')
     try:
         return replayer_node.main(['ros2 bag play'] + play_argv(args, files[0]))
     except SystemExit as exc:
@@ -362,7 +362,7 @@ def bag_information(bag_path):
         except (KeyError, TypeError, ValueError) as exc:
             raise RuntimeError(error(f"Invalid bag metadata in '{bag_path}': missing or bad "
                                      f'{exc}'))
-    from gear_ros import bag_io
+    from gear_ros.io import bag_io
     try:
         summary = bag_io.describe(bag_path)
     except bag_io.BagError as exc:

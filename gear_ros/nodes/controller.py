@@ -28,14 +28,14 @@ import math
 import sys
 import time
 
-from gear_ros import conversions, topics
+from gear_ros import topics
 from gear_ros.core import (ControllerParams, DelayBuffer, PlantParams, validate_controller,
                            validate_plant)
 from gear_ros.core.history import grid_v, grid_x
 from gear_ros.core.params import TIME
-from gear_ros.parameters import check_fields, param, ParamGate
-from gear_ros.plant_node import run_node
-from gear_ros.qos import DIAGNOSTICS_QOS, GEAR_QOS
+from gear_ros.nodes import conversions, runtime
+from gear_ros.nodes.parameters import check_fields, param, ParamGate
+from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -249,7 +249,7 @@ class ControllerNode(Node):
 
 def main(args=None):
     """Entry point of ``ros2 run gear_ros controller``."""
-    return run_node(ControllerNode, args, 'controller')
+    return runtime.run_node(ControllerNode, args, 'controller')
 
 
 if __name__ == '__main__':

@@ -15,15 +15,15 @@ from pathlib import Path
 import sys
 import time
 
-from gear_ros import conversions, rosenv, topics
-from gear_ros.plant_node import spin_until_signal
-from gear_ros.qos import GEAR_QOS
-from gear_ros.rerun_sink import close_recording, open_recording, parameter_event_values, RerunSink
+from gear_ros import topics
+from gear_ros.io.rerun_sink import (close_recording, open_recording, parameter_event_values,
+                                    RerunSink)
+from gear_ros.nodes import conversions
+from gear_ros.nodes import runtime
+from gear_ros.nodes.qos import GEAR_QOS
 from rcl_interfaces.msg import ParameterEvent
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_SAVE = 'out/gear.rrd'
@@ -126,11 +126,9 @@ def main(args=None):
         rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn)
     except ValueError as exc:
         parser.error(str(exc))
-    rosenv.apply_defaults()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = RerunBridgeNode(rec, plant, ctrl)
-    spin_until_signal(node, on_exit=lambda: close_recording(rec))
+    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, context=context), argv,
+                       'rerun_bridge', on_exit=lambda node: close_recording(rec))
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

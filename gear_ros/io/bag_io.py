@@ -42,7 +42,7 @@ PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
 MAGIC = b'\x89MCAP0\r\n'
-LIBRARY = 'gear_ros.bag_io (mcap-python)'
+LIBRARY = 'gear_ros.io.bag_io (mcap-python)'
 PARAMETER_EVENTS = '/parameter_events'
 
 # RMW_DURATION_INFINITE as rosbag2 writes it.

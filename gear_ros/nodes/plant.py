@@ -8,7 +8,7 @@ command stamped ``t_k`` (``/gear/feedback_force``, matched by step index), and i
 step holding that force (``core.DDEStepper``, external force). A command that is not there at
 the start of its step is *late*: the newest command received so far is held instead. No command
 at all for ``command_timeout`` wall seconds: zero force, a warning, and closed loop again as soon
-as commands return. Message fields are defined in :mod:`gear_ros.conversions`.
+as commands return. Message fields are defined in :mod:`gear_ros.nodes.conversions`.
 
 Modes (``mode``, read-only):
 
@@ -54,26 +54,19 @@ time from a force's arrival to its step's deadline, last 8192 forces; negative: 
 while forces time out, while lockstep waits, or above 1 % late commands.
 """
 from dataclasses import dataclass
-import gc
 import math
-import os
-import signal
 import sys
 import threading
 import time
 
-from gear_ros import conversions, rosenv, topics
+from gear_ros import topics
 from gear_ros.core import DDEStepper, NO_CONTROL, PlantParams, validate_plant
-from gear_ros.parameters import check_fields, param, ParamGate
-from gear_ros.qos import CLOCK_QOS, DIAGNOSTICS_QOS, GEAR_QOS
+from gear_ros.nodes import conversions, runtime
+from gear_ros.nodes.parameters import check_fields, param, ParamGate
+from gear_ros.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, GEAR_QOS
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 MODES = ('realtime', 'lockstep', 'fast')
@@ -574,72 +567,9 @@ class PlantNode(Node):
         self.last_diagnostics = values
 
 
-def run_node(node_cls, args=None, name='node'):
-    """
-    Init rclpy, build ``node_cls`` and spin it until SIGINT or SIGTERM; return the exit code.
-
-    The executor is rclpy's ``EventsExecutor`` (spun from the main thread): it cut the command
-    round trip at 1 kHz from about 28 ms (queueing behind the ``SingleThreadedExecutor``'s
-    per-callback cost) to about 2 ms here; ``GEAR_ROS_EXECUTOR=single`` selects the default one.
-    A bad parameter is one line on stderr and exit code 2. On a signal the executor stops,
-    ``destroy_node()`` ends the node's own threads, then the context shuts down. Everything
-    allocated up to the spin (modules, compiled kernels) is moved out of the cyclic garbage
-    collector's reach (``gc.freeze``): full collections of it stalled the loop by 40-55 ms,
-    longer than the lookahead at 1 kHz. ``GEAR_ROS_CPUS`` pins the process to those CPUs
-    (:func:`gear_ros.rosenv.apply_cpu_pinning`).
-    """
-    rosenv.apply_defaults()
-    try:
-        rosenv.apply_cpu_pinning()
-    except ValueError as exc:
-        sys.stderr.write(f'{name}: error: {exc}\n')
-        return 2
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = node_cls()
-    except (ValueError, ParameterException) as exc:
-        sys.stderr.write(f'{name}: error: {exc}\n')
-        rclpy.try_shutdown()
-        return 2
-    spin_until_signal(node)
-    return 0
-
-
-def spin_until_signal(node, on_exit=None):
-    """
-    Spin ``node`` until SIGINT or SIGTERM, then destroy it and shut rclpy down.
-
-    ``on_exit`` runs after ``destroy_node()`` and before the shutdown (e.g. to close a file).
-    See :func:`run_node` for the executor and the ``gc.freeze``.
-    """
-    stop = []
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    if os.environ.get('GEAR_ROS_EXECUTOR', 'events') == 'events':
-        executor = EventsExecutor(context=node.context)
-    else:                                            # GEAR_ROS_EXECUTOR=single: rclpy's default
-        executor = rclpy.executors.SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    gc.collect()
-    gc.freeze()
-    try:
-        while not stop and node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        if on_exit is not None:
-            on_exit()
-        rclpy.try_shutdown()
-
-
 def main(args=None):
     """Entry point of ``ros2 run gear_ros plant``."""
-    return run_node(PlantNode, args, 'plant')
+    return runtime.run_node(PlantNode, args, 'plant')
 
 
 if __name__ == '__main__':

@@ -16,19 +16,17 @@ publishes no generated clock. In a loop the generated clock jumps back at each p
 """
 import argparse
 import math
-import signal
 import sys
 import threading
 import time
 
-from gear_ros import bag_io, rosenv, topics
-from gear_ros.cli.replay import add_arguments, check_options, DEFAULT_CLOCK_HZ
-from gear_ros.recorder_node import message_class
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from gear_ros import rosenv, topics
+from gear_ros.io import bag_io
+from gear_ros.io.replay_options import add_arguments, check_options, DEFAULT_CLOCK_HZ
+from gear_ros.nodes import runtime
+from gear_ros.topics import message_class
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
@@ -102,6 +100,7 @@ class ReplayerNode(Node):
         self.clock_count = 0
         self.passes = 0
         self.finished = threading.Event()
+        self.created = time.monotonic()
         self._stop = threading.Event()
         self._thread = None
         clock = f'/clock generated at {self.clock_hz:g} Hz' if self.clock_hz else (
@@ -193,47 +192,31 @@ class _ArgumentParser(argparse.ArgumentParser):
 
 def replay(opts, args=None):
     """
-    Run a replay for parsed ``opts`` until done or Ctrl-C/SIGTERM; return the exit code.
+    Run a replay for parsed ``opts`` until done or a stop signal; return the exit code.
 
-    ``args``: the ROS arguments for ``rclpy.init`` (``None``: none). Raises ``ValueError`` or
-    :class:`gear_ros.bag_io.BagError` (one line) for bad input, before any message is sent.
+    ``args``: the ROS arguments for ``rclpy.init`` (``None``: none). Playback starts
+    ``opts.delay`` s after the publishers exist, so that subscribers can match. Bad input is
+    one line on stderr and exit code 2, before any message is sent.
     """
-    stop = []
+    started = []
 
-    def on_signal(signum, frame):
-        if stop:
-            raise KeyboardInterrupt
-        stop.append(signum)
+    def done(node):
+        if not started and time.monotonic() - node.created >= opts.delay:
+            started.append(True)
+            node.start()
+        return node.finished.is_set()
 
-    context = rclpy.context.Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = ReplayerNode(opts.bag, rate=opts.rate, start=opts.start, loop=opts.loop,
-                            topic_names=opts.topics, clock_hz=opts.clock,
-                            publish_clock=not opts.no_clock, context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        deadline = time.monotonic() + opts.delay
-        while not stop and time.monotonic() < deadline and context.ok():
-            executor.spin_once(timeout_sec=min(0.05, max(deadline - time.monotonic(), 0.0)))
-        node.start()
-        while not stop and not node.finished.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+    def report(node):
         if node.finished.is_set():
             counts = ', '.join(f'{t}: {n}' for t, n in sorted(node.published.items()))
             node.get_logger().info(f'replay done: {counts}; /clock generated: '
                                    f'{node.clock_count}')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return 0
+
+    return runtime.run(
+        lambda context: ReplayerNode(opts.bag, rate=opts.rate, start=opts.start, loop=opts.loop,
+                                     topic_names=opts.topics, clock_hz=opts.clock,
+                                     publish_clock=not opts.no_clock, context=context),
+        args, 'replayer', executor_kind='single', done=done, on_exit=report)
 
 
 def main(args=None):

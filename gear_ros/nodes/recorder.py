@@ -2,7 +2,7 @@
 Recorder node: write live topics to a ros2-profile MCAP (``ros2 bag record`` without rosbag2).
 
 Subscriptions are raw, so the CDR bytes from the wire are stored unchanged; the file layout
-(schemas, QoS metadata, chunks, crash safety) is :class:`gear_ros.bag_io.Ros2McapWriter`'s.
+(schemas, QoS metadata, chunks, crash safety) is :class:`gear_ros.io.bag_io.Ros2McapWriter`'s.
 Each topic is subscribed once a publisher appears (the graph is polled), with a QoS the
 publishers can match: reliable only if every publisher offers reliable, transient-local only if
 every one offers it. A reliable topic is kept in full (``KEEP_ALL``): the recorder never
@@ -39,22 +39,18 @@ SIGKILL or power loss at most the last ``--chunk-seconds`` are lost: ``gear-ros 
 """
 import argparse
 import contextlib
-import gc
-import importlib
-import signal
 import sys
 import threading
 import time
 
-from gear_ros import bag_io, rosenv, topics
-import rclpy
+from gear_ros import rosenv, topics
+from gear_ros.io import bag_io
+from gear_ros.nodes import runtime
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_DEPTH = 5000      # queue per best-effort topic (Fast DDS caps a reader queue at 5000)
@@ -63,22 +59,8 @@ WAIT_S = 0.05             # longest wait of the taker (new topics, stop, closing
 BATCH_S = 0.005           # pause after a short take: messages gather instead of waking per one
 
 
-def message_class(type_name):
-    """Import the Python class of ``pkg/msg/Type`` (no rosidl_runtime_py in the wheels)."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts.insert(1, 'msg')
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f'invalid message type {type_name!r}')
-    pkg, namespace, name = parts
-    try:
-        return getattr(importlib.import_module(f'{pkg}.{namespace}'), name)
-    except (ImportError, AttributeError):
-        raise ValueError(f'message type {type_name} is not installed') from None
-
-
 def qos_to_dict(qos):
-    """Return a rclpy ``QoSProfile`` as a :func:`gear_ros.bag_io.qos_profile` dict."""
+    """Return a rclpy ``QoSProfile`` as a :func:`gear_ros.io.bag_io.qos_profile` dict."""
     return bag_io.qos_profile(
         reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
         history=qos.history.name.lower(), depth=qos.depth,
@@ -158,7 +140,7 @@ class RecorderNode(Node):
 
     @property
     def writer(self):
-        """Return the :class:`gear_ros.bag_io.Ros2McapWriter` (closed after :meth:`close`)."""
+        """Return the :class:`gear_ros.io.bag_io.Ros2McapWriter` (closed after :meth:`close`)."""
         return self._writer
 
     def _candidates(self):
@@ -187,7 +169,7 @@ class RecorderNode(Node):
         if len(types) > 1:
             log.warning(f'{name} has several types {types}: recording {type_name} only')
         try:
-            msg_type = message_class(type_name)
+            msg_type = topics.message_class(type_name)
             offered = [info.qos_profile for info in infos if info.topic_type == type_name]
             hashes = {str(i.topic_type_hash) for i in infos if i.topic_type == type_name}
             with self._lock:
@@ -353,39 +335,16 @@ def parse_args(argv, prog='recorder'):
 
 
 def main(args=None):
-    """Run the recorder until Ctrl-C or SIGTERM; return the exit code (1: recording failed)."""
+    """Run the recorder until Ctrl-C, SIGTERM or SIGHUP; return the exit code (1: it failed)."""
     argv = list(sys.argv if args is None else args)
     rosenv.apply_defaults()
     opts = parse_args(remove_ros_args(argv)[1:], prog=argv[0].rsplit('/', 1)[-1] or 'recorder')
-    stop = []
-
-    def on_signal(signum, frame):
-        if stop:
-            raise KeyboardInterrupt          # a second Ctrl-C: stop waiting
-        stop.append(signum)
-
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = RecorderNode(opts.output, topic_names=opts.topics, all_topics=opts.all,
-                            chunk_seconds=opts.chunk_seconds, depth=opts.depth,
-                            fsync=opts.fsync)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        gc.collect()
-        gc.freeze()                    # start-up objects: out of the full collections' reach
-        while not stop and rclpy.ok() and node.recording:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return 1 if node is not None and node.failure is not None else 0
+    return runtime.run(
+        lambda context: RecorderNode(opts.output, topic_names=opts.topics, all_topics=opts.all,
+                                     chunk_seconds=opts.chunk_seconds, depth=opts.depth,
+                                     fsync=opts.fsync, context=context),
+        argv, 'recorder', executor_kind='single', done=lambda node: not node.recording,
+        exit_code=lambda node: 1 if node.failure is not None else 0)
 
 
 if __name__ == '__main__':

@@ -8,7 +8,7 @@ export AMENT_PREFIX_PATH := $(abspath $(VENV))$(if $(AMENT_PREFIX_PATH),:$(AMENT
 export MPLBACKEND ?= Agg
 export RERUN_LOG_TIME ?= 0
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test bench config clean
 
 setup: $(STAMP)
 
@@ -29,6 +29,10 @@ test: setup
 
 bench: setup
 	$(PY) bench/run_all.py
+
+# Regenerate config/*.yaml from the presets in gear_ros/core/scenarios.py.
+config: setup
+	$(PY) -c 'from gear_ros.core.scenarios import write_params_files; write_params_files("config")'
 
 clean:
 	rm -rf $(VENV) $(OUT) build install log *.egg-info

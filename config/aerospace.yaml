@@ -1,6 +1,7 @@
 # Scenario "aerospace": Applications table, aerospace actuators: g1 = 0.25, g2 = -0.2, tau_d = T/3, tau_v = 3T/4.
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/aerospace.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

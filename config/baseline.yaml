@@ -1,6 +1,7 @@
 # Scenario "baseline": Study baseline (its parameter table): g1 = g2 = 0.1, tau_d = tau_v = T/9.
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/baseline.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

@@ -1,6 +1,7 @@
 # Scenario "industrial": Applications table, industrial machinery: g1 = 0.15, g2 = -0.15, tau_v = T/2 (tau_d keeps T/9).
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/industrial.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

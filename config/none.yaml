@@ -1,6 +1,7 @@
 # Scenario "none": No control: g1 = g2 = 0 and the controller disabled (open loop).
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/none.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

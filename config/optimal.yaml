@@ -1,6 +1,7 @@
 # Scenario "optimal": Study's 'optimal' time-domain case: g1 = 0.2, g2 = -0.2, tau_d = T/4, tau_v = T/2.
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/optimal.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

@@ -1,6 +1,7 @@
 # Scenario "poor": Study's 'poor' case (claimed to diverge): g1 = -0.2, g2 = 0.2, tau_d = tau_v = T/20.
 # Time is dimensionless; delays in natural periods T = 2 pi / sqrt(d1).
 # Load with: --ros-args --params-file config/poor.yaml (both nodes read it).
+# Generated from gear_ros/core/scenarios.py by `make config`: edit presets there.
 /**:
   ros__parameters:
     # PlantParams

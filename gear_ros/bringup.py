@@ -27,12 +27,12 @@ import time
 
 from gear_ros import rosenv, topics
 from gear_ros.core import scenario_path
+from gear_ros.core.params import PLANT_MODES
 
 PLANT, CONTROLLER, RECORDER, RERUN_BRIDGE = 'plant', 'controller', 'recorder', 'rerun_bridge'
 MODULES = {PLANT: 'gear_ros.nodes.plant', CONTROLLER: 'gear_ros.nodes.controller',
            RECORDER: 'gear_ros.nodes.recorder', RERUN_BRIDGE: 'gear_ros.nodes.rerun_bridge'}
 NODE_NAMES = {PLANT: 'gear_plant', CONTROLLER: 'gear_controller'}
-MODES = ('realtime', 'lockstep', 'fast')
 
 
 def ros_value(value):
@@ -77,8 +77,8 @@ class Bringup:
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
                  domain_id=None, log_dir=None, controller=True, loop_cpus='auto'):
-        if mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
+        if mode not in PLANT_MODES:
+            raise ValueError(f'mode must be one of {", ".join(PLANT_MODES)}, got {mode!r}')
         if loop_cpus == 'auto':
             loop_cpus = rosenv.loop_cpus() if mode == 'realtime' else None
         elif loop_cpus is not None:
@@ -205,6 +205,36 @@ def _terminate(procs, sigint_timeout, sigterm_timeout):
     return {name: p.poll() for name, p in procs.items()}
 
 
+class Inbox:
+    """
+    Messages collected from a topic: appended by the executor thread, read by any other.
+
+    Iterating (``list(inbox)``) takes a snapshot under a lock, so a reader never sees the
+    collection change under it. ``keep`` bounds what is kept (the oldest go first).
+    """
+
+    def __init__(self, keep):
+        self._items = collections.deque(maxlen=keep)
+        self._lock = threading.Lock()
+
+    def append(self, item):
+        """Add ``item`` (thread-safe)."""
+        with self._lock:
+            self._items.append(item)
+
+    def snapshot(self):
+        """Return a list of everything held now."""
+        with self._lock:
+            return list(self._items)
+
+    def __iter__(self):
+        return iter(self.snapshot())
+
+    def __len__(self):
+        with self._lock:
+            return len(self._items)
+
+
 class RosClient:
     """
     A small rclpy node on ``domain_id`` for parameters, the reset service and topic reads.
@@ -298,7 +328,7 @@ class RosClient:
 
     def subscribe(self, topic, keep=1_000_000, depth=1000):
         """
-        Start collecting ``topic``; return the deque of ``(monotonic s, message)``.
+        Start collecting ``topic``; return its :class:`Inbox` of ``(monotonic s, message)``.
 
         The subscription keeps the loop QoS but a history of ``depth`` (a reader that falls
         behind a lockstep burst must not drop states).
@@ -307,7 +337,7 @@ class RosClient:
             inbox = self._inboxes.get(topic)
             if inbox is not None:
                 return inbox
-            inbox = self._inboxes[topic] = collections.deque(maxlen=keep)
+            inbox = self._inboxes[topic] = Inbox(keep)
             listeners = self._listeners[topic] = []
         from gear_ros.nodes import qos
         profile = copy.copy({topics.DIAGNOSTICS: qos.DIAGNOSTICS_QOS,
@@ -322,6 +352,10 @@ class RosClient:
         self.node.create_subscription(topics.message_class(topics.TYPES[topic]), topic, on_message,
                                       profile)
         return inbox
+
+    def snapshot(self, topic):
+        """Return the ``(monotonic s, message)`` pairs collected from ``topic`` so far."""
+        return self.subscribe(topic).snapshot()
 
     def wait_for(self, topic, predicate=None, timeout=10.0):
         """Return the first message on ``topic`` from now on passing ``predicate``, or None."""

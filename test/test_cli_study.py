@@ -125,3 +125,17 @@ def test_figures_writes_the_study_set(tmp_path):
                             'effect_tau_d.png', 'effect_tau_v.png', 'time_none.png',
                             'time_optimal.png', 'time_poor.png'])
     assert all((tmp_path / n).stat().st_size > 20_000 for n in names)
+
+
+def test_bringup_accepts_a_params_file_with_plant_loop_settings(tmp_path):
+    import argparse
+    from gear_ros.cli import bringup, UsageError
+    path = tmp_path / 'mine.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    g1: 0.2\n    max_lag: 0.05\n'
+                    '    wait_for_controller: 2.0\n    wait_for_subscribers: 2\n')
+    parser = argparse.ArgumentParser()
+    bringup.add_arguments(parser)
+    assert bringup.check(parser.parse_args(['--scenario', str(path)])) == path
+    path.write_text('/**:\n  ros__parameters:\n    max_lag: 0.0\n')
+    with pytest.raises(UsageError, match='max_lag=0 must be >= 0.001'):
+        bringup.check(parser.parse_args(['--scenario', str(path)]))

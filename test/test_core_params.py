@@ -1,6 +1,7 @@
 """Parameter validation in words, and the scenario presets / params files."""
 from dataclasses import fields
 import math
+import re
 
 from gear_ros.core import (ControllerParams, field_info, load_scenario, params_from_dict,
                            PlantParams, read_params_file, scenario_path, SCENARIOS,
@@ -165,3 +166,35 @@ def test_node_keys_are_allowed_and_unknown_scenarios_are_rejected(tmp_path):
     merged = read_params_file(_write(tmp_path, '/a:\n  ros__parameters:\n    g1: 0.3\n'
                                      '/b:\n  ros__parameters:\n    eta: 0.3\n', 'two.yaml'))
     assert merged == {'g1': 0.3, 'eta': 0.3}
+
+
+def test_shipped_params_files_are_the_generated_ones(tmp_path):
+    from gear_ros.core.scenarios import config_dir, SCENARIOS, write_params_files
+    write_params_files(tmp_path)
+    for name in SCENARIOS:
+        assert (config_dir() / f'{name}.yaml').read_text() == (
+            tmp_path / f'{name}.yaml').read_text(), f'config/{name}.yaml: run `make config`'
+
+
+def test_presets_hold_only_what_differs_from_the_defaults():
+    from gear_ros.core.scenarios import PRESETS
+    defaults = {f.name: f.default for cls in (PlantParams, ControllerParams)
+                for f in fields(cls)}
+    for name, (_, values) in PRESETS.items():
+        assert all(values[k] != defaults[k] for k in values), name
+
+
+def test_a_params_file_with_loop_settings_is_accepted_like_the_nodes_do(tmp_path):
+    good = {'g1': 0.2, 'max_lag': 0.05, 'wait_for_subscribers': 3, 'wait_for_controller': 2.0,
+            'mode': 'lockstep', 'rate_hz': 500.0, 'lookahead': 0.1, 'use_sim_time': False}
+    plant, ctrl, timing, loop = params_from_dict(good, with_timing=True)
+    assert ctrl.g1 == 0.2 and timing.max_lag == 0.05 and timing.mode == 'lockstep'
+    assert loop.lookahead == 0.1
+    for bad, why in [({'max_lag': 0.0001}, 'max_lag=0.0001 must be >= 0.001'),
+                     ({'mode': 'turbo'}, "mode='turbo' is not one of"),
+                     ({'rate_hz': 500}, 'must be a floating-point value'),
+                     ({'lookahead': 50.0}, 'exceeds min(tau_d, tau_v)'),
+                     ({'wait_for_subscribers': -1}, 'is outside [0, 1000]'),
+                     ({'use_sim_time': 1}, 'use_sim_time must be true or false')]:
+        with pytest.raises(ValueError, match=re.escape(why)):
+            params_from_dict(bad)

@@ -3,7 +3,8 @@ from dataclasses import dataclass
 import math
 
 from gear_ros.core import PlantParams
-from gear_ros.nodes.controller import ControllerNode, MAX_STEPS
+from gear_ros.core.params import MAX_LOOKAHEAD_STEPS as MAX_STEPS
+from gear_ros.nodes.controller import ControllerNode
 from gear_ros.nodes.parameters import check_fields, param, ParamGate
 from gear_ros.nodes.plant import PlantNode
 import pytest
@@ -171,7 +172,7 @@ def test_controller_rules(ros_context):
         assert node.lookahead_steps == 5
         (res,) = node.set_parameters([Parameter('lookahead', value=-1.0)])
         assert res.successful
-        node._refresh()
+        node.loop._refresh()
         auto = min(period / 9.0, MAX_STEPS * 0.01)     # auto: min delay, capped by the QoS
         assert node.lookahead_steps == math.floor(auto / 0.01 + 1e-9)
     finally:

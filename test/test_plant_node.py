@@ -122,7 +122,7 @@ def test_rejected_parameters_leave_parameters_and_state(ros_context):
         assert wait_until(lambda: plant.k == stop)
         names = plant._gate.names
         before = {n: plant.get_parameter(n).value for n in names}
-        state = (plant.k, plant._stepper.x, plant._stepper.v)
+        state = (plant.k, plant.loop.stepper.x, plant.loop.stepper.v)
         for name, value in [('f', math.nan), ('eta', math.inf), ('eta', 1),
                             ('sigma', 0.7), ('x_limit', 0.5), ('dt', 0.02),
                             ('mode', 'fast'), ('publish_clock', 1.0), ('rate_hz', 0.0),
@@ -132,7 +132,7 @@ def test_rejected_parameters_leave_parameters_and_state(ros_context):
             assert res.reason
         time.sleep(0.3)
         assert {n: plant.get_parameter(n).value for n in names} == before
-        assert (plant.k, plant._stepper.x, plant._stepper.v) == state
+        assert (plant.k, plant.loop.stepper.x, plant.loop.stepper.v) == state
         assert plant.plant_params == PlantParams()
 
 

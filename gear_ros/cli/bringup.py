@@ -10,10 +10,10 @@ from pathlib import Path
 import sys
 
 from gear_ros.cli import UsageError
+from gear_ros.core.params import PLANT_MODES
 
 NAME = 'bringup'
 HELP = 'Run the gear plant and controller as ROS 2 processes (optionally recording).'
-MODES = ('realtime', 'lockstep', 'fast')
 
 
 def add_arguments(parser):
@@ -21,7 +21,7 @@ def add_arguments(parser):
     parser.add_argument('--scenario', default='baseline',
                         help='preset name (baseline, none, optimal, poor, automotive, industrial,'
                              ' aerospace) or a ROS params .yaml file (default: baseline)')
-    parser.add_argument('--mode', choices=MODES, default='realtime',
+    parser.add_argument('--mode', choices=PLANT_MODES, default='realtime',
                         help='plant pacing (default realtime)')
     parser.add_argument('--rate', type=float, metavar='HZ',
                         help='realtime steps per wall second (default: the plant default, 1000)')

@@ -1,18 +1,41 @@
-"""ROS-free numerics core: parameters, delay line, DDE integrator, analysis, sweeps."""
-from gear_ros.core import multiple_scales
-from gear_ros.core.dde import DDEResult, DDEStepper, solve
-from gear_ros.core.history import capacity_for, DelayBuffer
-from gear_ros.core.params import (ControllerParams, field_info, NO_CONTROL, PlantParams,
-                                  static_equilibrium, validate_controller, validate_plant,
-                                  with_updates)
-from gear_ros.core.scenarios import (load_scenario, params_from_dict, read_params_file,
-                                     scenario_path, SCENARIOS)
-from gear_ros.core.sweep import frequency_sweep, steady_amplitude, steady_batch, SweepResult
+"""
+ROS-free numerics core: parameters, delay line, DDE integrator, analysis, sweeps.
 
-__all__ = [
-    'ControllerParams', 'DDEResult', 'DDEStepper', 'DelayBuffer', 'NO_CONTROL', 'PlantParams',
-    'SCENARIOS', 'SweepResult', 'capacity_for', 'field_info', 'frequency_sweep',
-    'load_scenario', 'multiple_scales', 'params_from_dict', 'read_params_file', 'scenario_path',
-    'solve', 'static_equilibrium', 'steady_amplitude', 'steady_batch', 'validate_controller',
-    'validate_plant', 'with_updates',
-]
+The names below are imported on first use (PEP 562), so that ``gear_ros.core.params`` (and a
+command line that only needs the parameter metadata) does not load numba and the kernels.
+"""
+import importlib
+
+_EXPORTS = {
+    'gear_ros.core.dde': ['DDEResult', 'DDEStepper', 'solve'],
+    'gear_ros.core.history': ['capacity_for', 'DelayBuffer'],
+    'gear_ros.core.params': ['check_fields', 'ControllerParams', 'ControllerTiming',
+                             'field_info', 'NO_CONTROL', 'param', 'PlantParams', 'PlantTiming',
+                             'static_equilibrium', 'validate_controller',
+                             'validate_controller_timing', 'validate_plant', 'validate_timing',
+                             'with_updates'],
+    'gear_ros.core.scenarios': ['load_scenario', 'params_from_dict', 'preset',
+                                'read_params_file', 'scenario_path', 'SCENARIOS'],
+    'gear_ros.core.sweep': ['frequency_sweep', 'steady_amplitude', 'steady_batch',
+                            'SweepResult'],
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+SUBMODULES = ('dde', 'history', 'multiple_scales', 'params', 'scenarios', 'study_check',
+              'sweep')
+
+__all__ = sorted(_WHERE) + ['multiple_scales']
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+    elif name in SUBMODULES:
+        value = importlib.import_module(f'{__name__}.{name}')
+    else:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

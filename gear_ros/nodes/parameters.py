@@ -9,42 +9,11 @@ rules, NaN/inf, choices) and ``post_set`` swaps in the new frozen snapshot, so a
 changes nothing. Nodes read ``gate.snapshot`` (never ``get_parameter()``) and compare
 ``gate.version`` at their step boundary.
 """
-from dataclasses import field, fields, replace
-import math
+from dataclasses import fields, replace
 
+from gear_ros.core.params import check_fields, param  # noqa: F401 (re-exported)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-
-
-def param(default, doc, unit='', bounds=None, read_only=False, choices=None):
-    """Return a dataclass field carrying ParamGate metadata (like ``core.params``)."""
-    return field(default=default, metadata={
-        'doc': doc, 'unit': unit, 'bounds': bounds, 'read_only': read_only,
-        'choices': choices})
-
-
-def check_fields(params):
-    """Return problems with types, finiteness, ``bounds`` and ``choices`` of ``params``."""
-    errors = []
-    for f in fields(params):
-        value = getattr(params, f.name)
-        kind = type(f.default)
-        choices = f.metadata.get('choices')
-        if kind is bool or kind is str:
-            if not isinstance(value, kind):
-                errors.append(f'{f.name} must be a {kind.__name__}, got {value!r}')
-            elif choices and value not in choices:
-                errors.append(f'{f.name}={value!r} is not one of {", ".join(choices)}')
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            errors.append(f'{f.name} must be a number, got {value!r}')
-        elif not math.isfinite(value):
-            errors.append(f'{f.name} must be finite, got {value!r}')
-        elif f.metadata.get('bounds'):
-            lo, hi = f.metadata['bounds']
-            if not lo <= value <= hi:
-                errors.append(f'{f.name}={value!r} is outside [{lo:g}, {hi:g}]')
-    return errors
 
 
 def describe(f, read_only=None):

@@ -1,10 +1,11 @@
 """QoS shared by the plant, controller, recorder and replayer."""
+from gear_ros.core.params import LOOP_HISTORY
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
-# Loop topics: reliable (lockstep must not lose a command); 4000 deep, so a reader stalled for
-# up to 4 s at 1 kHz loses nothing (lockstep demo: 0 states lost, against 84-1535 at depth
-# 1000). Not above ~5000: a lagging KEEP_ALL recorder would then block the publisher.
-GEAR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=4000,
+# Loop topics: reliable (lockstep must not lose a command); LOOP_HISTORY (4000) deep, so a
+# reader stalled for up to 4 s at 1 kHz loses nothing (README: lockstep demo recording). Not
+# above ~5000: a lagging KEEP_ALL recorder would then block the publisher.
+GEAR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=LOOP_HISTORY,
                       reliability=QoSReliabilityPolicy.RELIABLE,
                       durability=QoSDurabilityPolicy.VOLATILE)
 

@@ -93,6 +93,25 @@ def freeze_startup_objects():
     gc.freeze()
 
 
+def loop_logger(node):
+    """
+    Return ``log(level, text)`` for the loop layer, writing to ``node``'s logger.
+
+    One call site per severity: rclpy refuses a call site whose severity changes.
+    """
+    logger = node.get_logger()
+
+    def log(level, text):
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
+
+    return log
+
+
 def error_line(name, exc):
     """Return ``name: error: <first line of exc>`` (no traceback)."""
     text = str(exc).strip().splitlines()

@@ -239,7 +239,7 @@ def test_future_stamped_state_is_ignored_without_back_fill(optimal, reference):
     loop = realtime(optimal)
     loop.run_steps(500)
     commands = loop.controller.stats['commands']
-    loop.inject_state(loop.clock.now(), 200_000, 0.5, 0.0)
+    loop.inject_state(loop.clock.now(), 200_000, 0.5, 0.0, loop.plant.identity)
     loop.run_steps(1000)
     c = loop.controller.stats
     assert c['ahead_states'] == 1 and c['restarts'] == 0
@@ -252,7 +252,7 @@ def test_future_stamped_state_is_ignored_without_back_fill(optimal, reference):
 def test_past_stamped_state_does_not_restart_the_history(optimal, reference):
     loop = realtime(optimal)
     loop.run_steps(800)
-    loop.inject_state(loop.clock.now(), 5, 0.5, 0.0)
+    loop.inject_state(loop.clock.now(), 5, 0.5, 0.0, loop.plant.identity)
     loop.run_steps(500)
     assert loop.controller.stats['stale_states'] == 1
     assert loop.controller.stats['restarts'] == 0
@@ -267,7 +267,7 @@ def test_a_plant_that_really_jumped_is_followed_after_a_run_of_states(optimal):
     loop.run_steps(500)
     now = loop.clock.now()
     for i in range(RESYNC_STATES):
-        loop.inject_state(now, 100_000 + i, 0.4, 0.0)
+        loop.inject_state(now, 100_000 + i, 0.4, 0.0, loop.plant.identity)
     loop.clock.advance(0.0)
     loop._drain(now)
     assert loop.controller.stats['restarts'] == 1
@@ -279,8 +279,9 @@ def test_future_stamped_force_is_rejected_and_cannot_drag_max_lag(optimal, refer
     loop.run_steps(1000)
     k = loop.plant.k
     now = loop.clock.now()
-    loop.inject_force(now, k + 10_000_000, 0.3)     # beyond any lookahead: rejected
-    loop.inject_force(now, k + MAX_AHEAD - 10, 0.3)  # inside the window: held, not contiguous
+    me = (loop.plant.run_id, loop.controller.controller_id)    # a buggy partner, even
+    loop.inject_force(now, k + 10_000_000, 0.3, me)  # beyond any lookahead: rejected
+    loop.inject_force(now, k + MAX_AHEAD - 10, 0.3, me)  # inside the window: not contiguous
     loop.run_steps(1500)
     stats = loop.plant.commands.stats
     assert stats['rejected_ahead'] == 1
@@ -380,3 +381,78 @@ def test_a_command_that_came_after_its_deadline_is_late_then_held():
     assert q.stats['late'] == 2 and q.late_steps == [5, 6]
     assert q.take(7, due=1.5) == (0.0, False)      # nothing for 1 s: timed out, not late
     assert q.timed_out and q.stats['timeouts'] == 1
+
+
+def test_a_second_plant_on_the_topics_is_ignored_and_reported(optimal, reference):
+    from gear_ros.loop.identity import PlantIdentity
+    loop = realtime(optimal)
+    loop.run_steps(500)
+    other = PlantIdentity('0ther0ne', DT, optimal[0].d1)
+    now = loop.clock.now()
+    for i in range(50):                             # its own run, far behind ours
+        loop.inject_state(now + i * PERIOD, 10 + i, 0.3, 0.0, other)
+    loop.inject_state(now, 400, 0.3, 0.0)          # and a hand-made state: no identity
+    loop.run_steps(1000)
+    c = loop.controller.stats
+    assert c['foreign_states'] == 51 and c['restarts'] == 0 and c['stale_states'] == 0
+    assert loop.plant.commands.stats['late'] == 0
+    _, x, _, _ = loop.trajectory()
+    assert np.array_equal(x, reference.x[:len(x)])
+    reports = [t for side, _, t in loop.logs if side == 'controller' and 'another plant' in t]
+    assert len(reports) == 1 and '0ther0ne' in reports[0]
+
+
+def test_forces_for_another_run_or_from_another_controller_are_ignored(optimal, reference):
+    loop = realtime(optimal)
+    loop.run_steps(500)
+    k, now = loop.plant.k, loop.clock.now()
+    loop.inject_force(now, k + 3, 99.0, ('0ldrun00', loop.controller.controller_id))
+    loop.inject_force(now, k + 4, 99.0, (loop.plant.run_id, 'intruder'))
+    loop.inject_force(now, k + 5, 99.0)            # ros2 topic pub: no sender at all
+    loop.run_steps(500)
+    assert loop.plant.stats['foreign_commands'] == 3
+    _, x, _, _ = loop.trajectory()
+    assert np.array_equal(x, reference.x[:len(x)])
+
+
+def test_a_silent_partner_is_replaced_by_a_restarted_one(optimal):
+    from gear_ros.loop.identity import PlantIdentity
+    loop = realtime(optimal)
+    loop.run_steps(300)
+    loop.clock.advance(0.01)                        # its last states arrive ...
+    loop.clock.advance(1.5)                         # ... then our plant falls silent
+    new = PlantIdentity('newplant', DT, optimal[0].d1)
+    loop.inject_state(loop.clock.now(), 0, 0.4, 0.0, new)
+    loop._drain(loop.clock.now())
+    assert loop.controller.partner == 'newplant' and loop.controller.k_newest == 0
+    assert loop.controller.last_cmd == loop.controller.lookahead_steps
+
+
+def test_a_plant_with_another_dt_is_refused(optimal):
+    plant, ctrl = optimal
+    loop = InProcessLoop(with_updates(plant, dt=0.02), ctrl,
+                         PlantTiming(mode='realtime', rate_hz=RATE, wait_for_controller=0.2),
+                         controller=False)
+    from gear_ros.loop import ControllerLoop
+    sent = []
+    ctl = ControllerLoop(plant, ctrl, ControllerTiming(), lambda *a: sent.append(a),
+                         loop.clock, log=lambda level, text: loop.logs.append(('c', level, text)))
+    ctl.on_state(0, 0.46, 0.0, loop.plant.identity)
+    ctl.on_state(1, 0.46, 0.0, loop.plant.identity)
+    assert sent == [] and ctl.stats['refused_states'] == 2
+    assert 'dt = 0.02' in ctl.refused and 'dt = 0.05' in ctl.refused
+    assert sum(level == 'error' for _, level, _ in loop.logs) == 1
+
+
+def test_the_controller_follows_a_change_of_d1(optimal):
+    plant, _ = optimal
+    loop = realtime(optimal)
+    loop.run_steps(300)
+    tau_d = loop.controller.tau_d
+    loop.plant.set_params(plant=with_updates(plant, d1=0.5))
+    loop.run_steps(300)
+    assert loop.controller.plant.d1 == 0.5 and loop.controller.refused is None
+    period = 2 * np.pi / np.sqrt(0.5)
+    assert loop.controller.tau_d == pytest.approx(0.25 * period) != tau_d
+    assert loop.plant.commands.stats['late'] == 0
+    assert any('following the plant: d1 = 0.5' in t for _, _, t in loop.logs)

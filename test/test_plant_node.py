@@ -194,6 +194,8 @@ def test_divergence_stops_reports_and_resets(ros_context, domain_id):
 
 
 def test_realtime_times_out_to_zero_force_and_resumes(ros_context, domain_id):
+    # The timeout rules are the loop's (test_loop.py, fake clock); over DDS: the realtime
+    # subscription path, the diagnostics and the states' effort, without timing bounds.
     rate = 400.0
     with RosClient(domain_id) as client:
         states = client.subscribe(topics.STATE)
@@ -207,25 +209,21 @@ def test_realtime_times_out_to_zero_force_and_resumes(ros_context, domain_id):
             status = _diagnostic(client, lambda s: s.level == conversions.WARN
                                  and 'no force commands' in s.message)
             assert status is not None
-            values = {kv.key: kv.value for kv in status.values}
-            assert float(values['achieved_rate_hz']) > 0.5 * rate
-            # Commands come back: a constant force for the steps ahead of the plant.
-            t_end = time.monotonic() + 1.0
-            while time.monotonic() < t_end:
+            # Commands come (hand-made, without a sender: accepted while no controller is
+            # known): a constant force for the steps ahead of the plant.
+
+            def feed():
                 for j in range(plant.k + 5, plant.k + 15):
                     pub.publish(force.fill(conversions.stamp_ns(j, 0.01), 0.125, 0.0, 0.0))
-                time.sleep(0.005)
-            k_back = plant.k
-            assert wait_until(lambda: any(m.effort[0] == 0.125 for _, m in list(states)))
+                return any(m.effort[0] == 0.125 for _, m in list(states))
+
+            assert wait_until(feed, poll=0.005)
             assert plant.stats['timeouts'] == 1
-            # Silence again: zero force within command_timeout (+ scheduling slack).
-            t_quiet = time.monotonic()
-            assert wait_until(lambda: plant.stats['timeouts'] == 2, timeout=5.0)
-            assert time.monotonic() - t_quiet < 0.2 + 1.0
+            # Silence again: zero force once command_timeout has passed.
+            assert wait_until(lambda: plant.stats['timeouts'] == 2)
             assert wait_until(lambda: list(states)[-1][1].effort[0] == 0.0)
         efforts = [m.effort[0] for _, m in states]
         assert set(efforts) <= {0.0, 0.125}
-        assert k_back > rate * 0.2 * 0.5              # it kept stepping while timed out
 
 
 def test_fast_mode_runs_unpaced_without_waiting(ros_context, domain_id):

@@ -22,6 +22,12 @@ a new position (they follow each other step by step) does the history restart th
 that really jumped is followed. Every back-fill is bounded by the history length. Rejections
 are logged once per burst.
 
+Partners (:mod:`gear_ros.loop.identity`): the loop follows one plant run. States of another
+run (a second plant, a replay) are ignored and reported; a plant whose ``dt`` differs from the
+controller's is refused (no force is sent, :attr:`ControllerLoop.refused` says why); a plant
+whose ``d1`` changes is followed (the delays are in natural periods, so they are converted
+again), unless the new delays break the controller's rules (then it is refused too).
+
 Parameter changes (:meth:`ControllerLoop.set_params`) apply to the next force computed; the
 first step they apply to is kept in :attr:`ControllerLoop.changes`.
 """
@@ -31,7 +37,9 @@ import threading
 
 from gear_ros.core import DelayBuffer
 from gear_ros.core.history import grid_v, grid_x
-from gear_ros.core.params import lookahead_steps, MAX_LOOKAHEAD_STEPS
+from gear_ros.core.params import (lookahead_steps, MAX_LOOKAHEAD_STEPS, validate_controller,
+                                  validate_controller_timing, validate_plant, with_updates)
+from gear_ros.loop.identity import new_run_id, PartnerGate
 
 RESYNC_STATES = 8         # consecutive out-of-window states that agree: follow them
 BURST_GAP_S = 1.0         # one log line per burst of rejected states, bursts this far apart
@@ -50,8 +58,11 @@ class ControllerLoop:
     periods); ``dt`` and ``ctrl.max_delay_T`` (the history length) are fixed for its life.
     """
 
-    def __init__(self, plant, ctrl, timing, send, clock, log=_no_log):
+    def __init__(self, plant, ctrl, timing, send, clock, log=_no_log, controller_id=None):
         self._send, self._clock, self._log = send, clock, log
+        self.controller_id = controller_id or new_run_id()
+        self.gate = PartnerGate(clock, log, 'plant')
+        self.refused = None                 # why the partner is refused, or None
         self.dt = plant.dt
         self.capacity_delay = ctrl.max_delay_T * plant.period
         warm = DelayBuffer.for_delay(self.capacity_delay, self.dt, 0.0, 0.0, 0.0)
@@ -74,7 +85,8 @@ class ControllerLoop:
         self._rejected_since_log = 0
         self.changes = []                   # (first step, ControllerParams, lookahead steps)
         self.stats = {'states': 0, 'commands': 0, 'gaps': 0, 'restarts': 0, 'resends': 0,
-                      'errors': 0, 'stale_states': 0, 'ahead_states': 0}
+                      'errors': 0, 'stale_states': 0, 'ahead_states': 0, 'foreign_states': 0,
+                      'refused_states': 0}
 
     def _apply(self, plant, ctrl, timing):
         self.plant, self.ctrl, self.timing = plant, ctrl, timing
@@ -128,9 +140,56 @@ class ControllerLoop:
             self._rejected_logged, self._rejected_since_log = now, 0
         return self._candidate[1] >= RESYNC_STATES
 
-    def on_state(self, k, x, v):
-        """Take the state of step ``k``; emit the forces it makes computable."""
+    @property
+    def partner(self):
+        """Return the run id of the plant followed (None: an anonymous one, or none yet)."""
+        return self.gate.partner
+
+    def _judge(self, identity):
+        """Check the sender of a state; return False to ignore it."""
+        verdict = self.gate.check(None if identity is None else identity.run_id)
+        if verdict == 'foreign':
+            self.stats['foreign_states'] += 1
+            return False
+        if verdict == 'new':
+            self.refused = None
+            if self.buf is not None:
+                self.buf = None                  # a new plant run: start over with it
+        if identity is None:
+            return self.refused is None
+        if identity.dt != self.dt:
+            reason = (f'plant run {identity.run_id} steps dt = {identity.dt:g}, this controller '
+                      f'dt = {self.dt:g}: refusing it (start both with the same dt)')
+        elif identity.d1 != self.plant.d1:
+            reason = self._follow_d1(identity.d1)
+        else:
+            reason = self.refused
+        if reason != self.refused:
+            self.refused = reason
+            if reason:
+                self._log('error', reason)
+        if self.refused:
+            self.stats['refused_states'] += 1
+        return not self.refused
+
+    def _follow_d1(self, d1):
+        """Take the plant's new ``d1`` (the delays are in its natural periods)."""
+        plant = with_updates(self.plant, d1=d1)
+        errors = validate_plant(plant) + validate_controller(self.ctrl, plant) or \
+            validate_controller_timing(self.timing, plant, self.ctrl)
+        if errors:
+            return f"plant d1 = {d1:g} breaks this controller's settings: " + '; '.join(errors)
+        self._log('info', f'following the plant: d1 = {d1:g} (natural period '
+                  f'{plant.period:.6g}; delays converted again)')
+        self.set_params(plant=plant)
+        self._refresh()
+        return None
+
+    def on_state(self, k, x, v, identity=None):
+        """Take the state of step ``k`` (from plant ``identity``); emit the forces it allows."""
         self.stats['states'] += 1
+        if not self._judge(identity):
+            return
         self._refresh()
         if self.buf is None or k == 0 and self.k_newest != 0:
             self._start(k, x, v)

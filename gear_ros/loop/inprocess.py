@@ -75,18 +75,21 @@ class InProcessLoop:
     def _on_publish(self, k, x, v, u):
         self.states.append((k, x, v, u))
         if self.controller is not None:
-            self._push(self.clock.now() + self.state_latency, 'state', (k, x, v))
+            self._push(self.clock.now() + self.state_latency, 'state',
+                       (k, x, v, self.plant.identity))
 
     def _on_send(self, j, u, xd, vd):
-        self._push(self._sending_at + self.force_latency, 'force', (j, u))
+        partner = self.controller.partner
+        sender = None if partner is None else (partner, self.controller.controller_id)
+        self._push(self._sending_at + self.force_latency, 'force', (j, u, sender))
 
-    def inject_force(self, when, j, u):
-        """Deliver a force command for step ``j`` to the plant at clock time ``when``."""
-        self._push(when, 'force', (j, u))
+    def inject_force(self, when, j, u, sender=None):
+        """Deliver a force for step ``j`` (from ``(plant run, controller)``) at ``when``."""
+        self._push(when, 'force', (j, u, sender))
 
-    def inject_state(self, when, k, x, v):
-        """Deliver a state of step ``k`` to the controller at clock time ``when``."""
-        self._push(when, 'state', (k, x, v))
+    def inject_state(self, when, k, x, v, identity=None):
+        """Deliver a state of step ``k`` (of plant ``identity``) to the controller at ``when``."""
+        self._push(when, 'state', (k, x, v, identity))
 
     def _drain(self, now):
         """Deliver every event due by ``now`` (in time order)."""
@@ -115,8 +118,8 @@ class InProcessLoop:
             self.clock.sleep(stall)
         self._drain(self.clock.now())
         forces, self._forces = self._forces, []
-        for when, (j, u) in forces:
-            self.plant.accept(j, u, arrival=when)
+        for when, (j, u, sender) in forces:
+            self.plant.accept(j, u, arrival=when, sender=sender)
 
     # ---- running ----
     def run_steps(self, n, max_cycles=None):

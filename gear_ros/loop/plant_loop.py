@@ -29,6 +29,11 @@ or a parameter change after a divergence, restarts from the initial state at ``t
 Divergence (``|x| > x_limit`` or non-finite) stops the
 integration until a reset; nothing non-finite is ever published.
 
+Partners (:mod:`gear_ros.loop.identity`): the states carry the plant's identity
+(:attr:`PlantLoop.identity`: a run id, ``dt`` and ``d1``); a force must answer this run and
+come from the one controller the loop follows: forces of another run or another controller are
+ignored, counted (``foreign_commands``) and reported once per burst.
+
 The loop talks to the world only through the callbacks it is given (``publish``, ``poll``,
 ``subscribers``, ``log``) and its clock (:mod:`gear_ros.loop.clock`), so every behaviour can be
 driven on a fake clock; the plant node supplies ROS versions of them.
@@ -39,6 +44,7 @@ import threading
 from gear_ros.core import DDEStepper, NO_CONTROL
 from gear_ros.core.params import AUTO, MIN_LAG_S, RESYNC_S
 from gear_ros.loop.commands import AHEAD, CommandQueue, LEADS_KEPT
+from gear_ros.loop.identity import new_run_id, PartnerGate, PlantIdentity
 import numpy as np
 
 RESEND_S = 0.2            # lockstep: re-send the current state when no progress for this long
@@ -74,8 +80,11 @@ class PlantLoop:
     """
 
     def __init__(self, plant, timing, clock, publish, poll=_nothing, subscribers=_no_subscribers,
-                 log=_no_log):
+                 log=_no_log, run_id=None):
         self.clock = clock
+        self.run_id = run_id or new_run_id()
+        self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
+        self.gate = PartnerGate(clock, log, 'controller')
         self._publish_cb, self._poll, self._subscribers, self._log = (publish, poll,
                                                                       subscribers, log)
         self.plant, self.timing = plant, timing
@@ -88,7 +97,7 @@ class PlantLoop:
         self.stepper = DDEStepper(plant, NO_CONTROL, control='sampled')
         self.commands = CommandQueue(timing.command_timeout, clock.now())
         self.stats = {'steps': 0, 'overruns': 0, 'resends': 0, 'restarts': 0, 'paused_ms': 0.0,
-                      'invalid': 0}
+                      'invalid': 0, 'foreign_commands': 0}
         self.late_burst = None               # (first step, count) of the late burst under way
         self._reject_logged = -math.inf
         self._rejected_since_log = 0
@@ -115,16 +124,25 @@ class PlantLoop:
         """Restart from the initial state at the next step boundary."""
         self._reset_requested = True
 
-    def accept(self, j, u, arrival=None):
+    def accept(self, j, u, arrival=None, sender=None):
         """
-        Take a force command for step ``j``; return the queue's verdict (accepted, stale, ahead).
+        Take a force command for step ``j``; return the verdict (accepted, stale, ahead, ...).
 
-        Non-finite ``u`` is counted invalid and ignored. A rejected burst is logged once.
+        ``sender``: ``(plant run id, controller id)`` the force names, None if it names none.
+        Non-finite ``u`` is counted invalid and ignored; a force for another plant run or from
+        another controller than the partner is ``'foreign'``. A rejected burst is logged once.
         """
         now = self.clock.now() if arrival is None else arrival
         if not math.isfinite(u):
             self.stats['invalid'] += 1
             return 'invalid'
+        if sender is not None and sender[0] != self.run_id:
+            verdict = self.gate.foreign_message(f'{sender[1]} (for plant run {sender[0]})', now)
+        else:
+            verdict = self.gate.check(None if sender is None else sender[1])
+        if verdict == 'foreign':
+            self.stats['foreign_commands'] += 1
+            return verdict
         verdict = self.commands.accept(j, u, now)
         if verdict == AHEAD:
             self._rejected_since_log += 1
@@ -165,6 +183,7 @@ class PlantLoop:
             self.commands.command_timeout = timing.command_timeout
             if plant != self.plant:
                 self.plant = plant
+                self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
                 if self.stepper.status == 'running':
                     self.stepper.set_params(plant=plant)
                 else:

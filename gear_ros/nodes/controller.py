@@ -8,7 +8,9 @@ for. Parameters: every ``ControllerParams`` field, ``lookahead`` (``ControllerTi
 the plant's ``d1`` and ``dt`` (to convert delays from natural periods; read-only, like
 ``max_delay_T``, the history length). Changes apply to the next force computed.
 ``/diagnostics`` (status ``gear_controller: feedback``, about once per wall second): the
-setting, the lookahead, the newest state and last command steps, and ``*_total`` counters.
+setting, the lookahead, the newest state and last command steps, the plant run followed
+(``partner``), and ``*_total`` counters (``foreign_states``: states of another plant run;
+``refused_states``: of a partner it refuses, e.g. with another ``dt``: then level ERROR).
 """
 import sys
 import time
@@ -17,6 +19,7 @@ from gear_ros import topics
 from gear_ros.core import (ControllerParams, ControllerTiming, PlantParams,
                            validate_controller, validate_controller_timing, validate_plant)
 from gear_ros.loop import ControllerLoop, WallClock
+from gear_ros.loop.identity import force_sender, PlantIdentity
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
@@ -45,6 +48,7 @@ class ControllerNode(Node):
         snapshot = self._gate.snapshot
         self._dt = snapshot['plant'].dt
         self._force = conversions.ForceMessage()
+        self._answering = None
         self._pub = self.create_publisher(conversions.FORCE_MSG, topics.FEEDBACK_FORCE, GEAR_QOS)
         self.loop = ControllerLoop(snapshot['plant'], snapshot['ctrl'], snapshot['loop'],
                                    self._send, WallClock(), log=runtime.loop_logger(self))
@@ -72,6 +76,11 @@ class ControllerNode(Node):
         return self.loop.changes
 
     def _send(self, j, u, x_delayed, v_delayed):
+        partner = self.loop.partner
+        if partner != self._answering:
+            self._answering = partner
+            self._force.set_sender('' if partner is None else
+                                   force_sender(partner, self.loop.controller_id))
         self._pub.publish(self._force.fill(conversions.stamp_ns(j, self._dt), u, x_delayed,
                                            v_delayed))
 
@@ -90,7 +99,8 @@ class ControllerNode(Node):
             return
         ns, x, v, _ = parsed
         self._last_state_wall = time.monotonic()
-        self.loop.on_state(conversions.step_index(ns, self._dt), x, v)
+        self.loop.on_state(conversions.step_index(ns, self._dt), x, v,
+                           PlantIdentity.parse(msg.header.frame_id))
 
     def _publish_diagnostics(self):
         level, message = conversions.OK, 'running'
@@ -99,10 +109,14 @@ class ControllerNode(Node):
         elif time.monotonic() - self._last_state_wall > SILENT_S:
             level, message = conversions.WARN, f'no state for more than {SILENT_S:g} s'
         loop = self.loop
+        if loop.refused:
+            level, message = conversions.ERROR, loop.refused
+        values_partner = {'partner': loop.partner or '', 'controller_id': loop.controller_id}
         values = {'lookahead_steps': loop.n, 'tau_d': loop.tau_d, 'tau_v': loop.tau_v,
                   'g1': loop.ctrl.g1, 'g2': loop.ctrl.g2, 'enabled': loop.ctrl.enabled,
                   'newest_state_step': loop.k_newest, 'last_command_step': loop.last_cmd,
                   'last_change_step': loop.changes[-1][0] if loop.changes else -1}
+        values.update(values_partner)
         values.update({f'{k}_total': v for k, v in self.stats.items()})
         ns = conversions.stamp_ns(max(loop.k_newest, 0), self._dt)
         self._diag_pub.publish(conversions.diagnostics(

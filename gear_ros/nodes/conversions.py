@@ -18,6 +18,9 @@ force is valid for (held over ``[t_j, t_j + dt)``): ``effort[0] = u``; ``positio
 computed from.
 
 ``/gear/transmission_error`` (``std_msgs/Float64``): ``x(t_k)``, published with each state.
+
+Identities (:mod:`gear_ros.loop.identity`) travel in ``header.frame_id``: a state names its
+plant run, ``dt`` and ``d1``; a force names the plant run it answers and its controller.
 """
 import math
 
@@ -80,6 +83,10 @@ class PlantMessages:
         self._velocity = self.state.velocity
         self._effort = self.state.effort
 
+    def set_identity(self, text):
+        """Name the plant run in every state from now on (``header.frame_id``)."""
+        self.state.header.frame_id = text
+
     def fill(self, ns, x, v, u):
         """Set every message to state ``(x, v)`` at ``ns`` after force ``u`` (see module doc)."""
         sec, nanosec = divmod(ns, _NS)
@@ -103,6 +110,10 @@ class ForceMessage:
         self._position = self.msg.position
         self._velocity = self.msg.velocity
         self._effort = self.msg.effort
+
+    def set_sender(self, text):
+        """Name the plant run answered and the controller in every force from now on."""
+        self.msg.header.frame_id = text
 
     def fill(self, ns, u, x_delayed, v_delayed):
         """Set the force ``u`` valid from ``ns`` and the delayed measurements behind it."""

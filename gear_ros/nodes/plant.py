@@ -23,8 +23,10 @@ time): ``mode``, ``status``, ``sim_time``, ``step``; over the last window
 ``late_fraction``, ``command_age_mean_steps`` and ``max_behind_ms``; ``command_lead_p50/p01/
 min_ms`` (wall time from a force's arrival to its step's deadline, last 8192 forces; negative:
 it came late), ``first_late_step``, ``max_abs_x`` and ``*_total`` counters (``rejected_ahead``:
-commands stamped beyond any lookahead). Level ERROR when diverged, WARN while forces time out,
-while lockstep waits, when ``rate_hz`` is not reached, or above 1 % late commands.
+commands stamped beyond any lookahead; ``foreign_commands``: forces of another run or
+controller), ``run_id`` and ``state_publishers``. Level ERROR when diverged, WARN while forces
+time out, while lockstep waits, when ``rate_hz`` is not reached, when another node publishes
+states too, or above 1 % late commands.
 """
 import sys
 import threading
@@ -33,6 +35,7 @@ import time
 from gear_ros import topics
 from gear_ros.core import PlantParams, PlantTiming, validate_plant, validate_timing
 from gear_ros.loop import PlantLoop, WallClock
+from gear_ros.loop.identity import parse_force_sender
 from gear_ros.loop.plant_loop import RESEND_S
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
@@ -68,6 +71,7 @@ class PlantNode(Node):
         log.info('preparing the integrator (the first start after an install compiles it: '
                  'up to a minute)', once=True)
         self._msgs = conversions.PlantMessages()
+        self._identity = None
         self._clock_pub = self.create_publisher(conversions.CLOCK_MSG, topics.CLOCK, CLOCK_QOS)
         self._state_pub = self.create_publisher(conversions.STATE_MSG, topics.STATE, GEAR_QOS)
         self._te_pub = self.create_publisher(conversions.TE_MSG, topics.TRANSMISSION_ERROR,
@@ -140,6 +144,10 @@ class PlantNode(Node):
 
     # ---- ROS side of the loop's callbacks ----
     def _publish(self, k, x, v, u):
+        identity = self.loop.identity
+        if identity is not self._identity:
+            self._identity = identity
+            self._msgs.set_identity(identity.encode())
         self._msgs.fill(conversions.stamp_ns(k, self._dt), x, v, u)
         if self.loop.timing.publish_clock:
             self._clock_pub.publish(self._msgs.clock)
@@ -153,7 +161,8 @@ class PlantNode(Node):
             self.get_logger().warning('ignoring a force command without a finite effort[0]',
                                       throttle_duration_sec=5.0)
             return
-        self.loop.accept(conversions.step_index(parsed[0], self._dt), parsed[1], arrival)
+        self.loop.accept(conversions.step_index(parsed[0], self._dt), parsed[1], arrival,
+                         parse_force_sender(msg.header.frame_id))
 
     def _take_forces(self):
         """Realtime and fast: take every force queued (arrival: when the middleware got it)."""
@@ -204,6 +213,13 @@ class PlantNode(Node):
 
     def _publish_diagnostics(self):
         level, message, values = self.loop.diagnostics()
+        publishers = self.count_publishers(topics.STATE)
+        values['run_id'] = self.loop.run_id
+        values['state_publishers'] = publishers
+        if publishers > 1 and level == 'ok':
+            level, message = 'warn', (f'{publishers} publishers on {topics.STATE}: another '
+                                      'plant or a replay shares the loop topics')
+            self.get_logger().warning(message, throttle_duration_sec=10.0)
         if level == 'warn' and not values['rate_reached']:
             self.get_logger().warning(message, throttle_duration_sec=10.0)
         self._diag_pub.publish(conversions.diagnostics(

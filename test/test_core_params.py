@@ -32,7 +32,9 @@ def _bad_values(f):
 def test_defaults_are_valid_and_fields_carry_metadata(cls):
     assert _validate(cls()) == []
     for name, info in field_info(cls).items():
-        assert info['doc'] and info['unit'] and isinstance(info['read_only'], bool), name
+        assert info['doc'] and isinstance(info['read_only'], bool), name
+        # Numbers carry a unit ('1': dimensionless); a flag has none (no "[1]" on enabled).
+        assert bool(info['unit']) == (info['type'] in (int, float)), name
         if info['type'] is float:
             lo, hi = info['bounds']
             assert lo <= info['default'] <= hi, name

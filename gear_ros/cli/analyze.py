@@ -20,6 +20,7 @@ ROS-free.
 """
 import json
 import math
+import sys
 
 from gear_ros import topics
 from gear_ros.cli import UsageError
@@ -29,6 +30,10 @@ import numpy as np
 NAME = 'analyze'
 HELP = 'Amplitude of x from /gear/state over time and before/after each parameter change.'
 PLANT_KEYS = ('d1', 'sigma')
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+MAX_WINDOWS = 1_000_000          # amplitude windows per analysis
+# A stamp more than STRAY_GAP_STEPS median steps away from the run's other stamps is a stray.
+STRAY_GAP_STEPS = 10_000
 
 
 def add_arguments(parser):
@@ -102,14 +107,21 @@ def analyze(path, periods=3, d1=None, sigma=None):
         raise UsageError(f'--d1 {d1} / --sigma {sigma}: the forcing frequency '
                          'sqrt(d1) + sigma must be positive')
     summary = bag_io.describe(path)
-    if summary.topic(topics.STATE) is None or summary.topic(topics.STATE).count == 0:
+    info = summary.topic(topics.STATE)
+    if info is None or info.count == 0:
         raise UsageError(f'{path}: no {topics.STATE} messages to analyse')
+    if info.type != JOINT_STATE:
+        raise UsageError(f'{path}: {topics.STATE} has type {info.type}, expected {JOINT_STATE}')
     log_ns, t, x = load_state(path)
     if len(t) < 2:
         raise UsageError(f'{path}: fewer than 2 {topics.STATE} samples with a position')
     if np.any(np.diff(t) < 0):              # stamps out of order (e.g. a reset): sort by time
         order = np.argsort(t, kind='stable')
         log_ns, t, x = log_ns[order], t[order], x[order]
+    log_ns, t, x, strays = drop_strays(log_ns, t, x)
+    if len(t) < 2:
+        raise UsageError(f'{path}: fewer than 2 {topics.STATE} samples left after dropping '
+                         f'{strays} stray stamps')
     plant, found = _segments(bag_io.parameter_timeline(path), log_ns, t,
                              {'d1': d1, 'sigma': sigma})
     boundaries = []
@@ -121,6 +133,7 @@ def analyze(path, periods=3, d1=None, sigma=None):
         else:
             boundaries.append(b)
     edges = [t[0]] + [b['t'] for b in boundaries] + [t[-1]]
+    _check_window_count(path, edges, boundaries, plant, periods)
     windows, segments = [], []
     current = dict(plant)
     for k in range(len(edges) - 1):
@@ -142,9 +155,9 @@ def analyze(path, periods=3, d1=None, sigma=None):
         w0 = lo
         while w0 + periods * period <= hi + 1e-9:
             w1 = w0 + periods * period
-            wsel = (ts >= w0) & (ts <= w1)
-            if np.count_nonzero(wsel) > 1:
-                xw = xs[wsel]
+            i0, i1 = np.searchsorted(ts, w0, 'left'), np.searchsorted(ts, w1, 'right')
+            if i1 - i0 > 1:
+                xw = xs[i0:i1]
                 top, bottom = float(xw.max()), float(xw.min())
                 windows.append({'t_start': float(w0), 't_end': float(w1),
                                 'amplitude': 0.5 * (top - bottom), 'mean': 0.5 * (top + bottom)})
@@ -157,9 +170,58 @@ def analyze(path, periods=3, d1=None, sigma=None):
         changes.append({'t': b['t'], 'log_time_ns': b['log_time_ns'],
                         'set': [{'node': n, 'name': p, 'value': v} for n, p, v in b['set']],
                         'before': before, 'after': after, 'reduction_percent': _num(reduction)})
-    return {'path': str(path), 'samples': int(len(t)), 't_start': float(t[0]),
-            't_end': float(t[-1]), 'periods_per_window': periods, 'segments': segments,
-            'windows': windows, 'changes': changes}
+    return {'path': str(path), 'samples': int(len(t)), 'stray_samples': strays,
+            't_start': float(t[0]), 't_end': float(t[-1]), 'periods_per_window': periods,
+            'segments': segments, 'windows': windows, 'changes': changes}
+
+
+def drop_strays(log_ns, t, x):
+    """
+    Drop samples stamped far away from the rest of the run; return the arrays and how many.
+
+    ``t`` is sorted. The run is split wherever consecutive stamps lie more than
+    :data:`STRAY_GAP_STEPS` median steps apart (sim time has no pauses: a stamp far from its
+    neighbours is a stray, e.g. a hand-published message stamped 2**31 s), and the part with
+    the most samples is kept. Non-finite stamps are dropped too.
+    """
+    finite = np.isfinite(t)
+    if not finite.all():
+        log_ns, t, x = log_ns[finite], t[finite], x[finite]
+    strays = int(np.count_nonzero(~finite))
+    if len(t) < 3:
+        return log_ns, t, x, strays
+    steps = np.diff(t)
+    positive = steps[steps > 0]
+    if not positive.size:
+        return log_ns, t, x, strays
+    cuts = np.nonzero(steps > STRAY_GAP_STEPS * float(np.median(positive)))[0] + 1
+    if not cuts.size:
+        return log_ns, t, x, strays
+    bounds = np.concatenate(([0], cuts, [len(t)]))
+    k = int(np.argmax(np.diff(bounds)))
+    lo, hi = int(bounds[k]), int(bounds[k + 1])
+    return log_ns[lo:hi], t[lo:hi], x[lo:hi], strays + len(t) - (hi - lo)
+
+
+def _check_window_count(path, edges, boundaries, plant, periods):
+    """Raise UsageError if the windows would number more than :data:`MAX_WINDOWS`."""
+    current, count = dict(plant), 0.0
+    for k in range(len(edges) - 1):
+        if k > 0:
+            for _, name, value in boundaries[k - 1]['set']:
+                if name in PLANT_KEYS and isinstance(value, (int, float)):
+                    current[name] = float(value)
+        period = _period(current)
+        if period > 0.0:
+            count += (edges[k + 1] - edges[k]) / (periods * period)
+    if not count <= MAX_WINDOWS:
+        raise UsageError(f'{path}: {topics.STATE} spans {edges[-1] - edges[0]:.6g} s of sim time,'
+                         f' {count:.3g} windows of {periods} forcing periods (limit '
+                         f'{MAX_WINDOWS}); use a larger --periods')
+
+
+def _one_line(exc):
+    return ' '.join(str(exc).split())[:200] or type(exc).__name__
 
 
 def _num(v):
@@ -204,13 +266,19 @@ def run(args):
     try:
         result = analyze(args.bag, args.periods, d1=args.d1, sigma=args.sigma)
         if args.plot:
-            _, t, x = load_state(args.bag)
+            log_ns, t, x = load_state(args.bag)
             order = np.argsort(t, kind='stable')
-            plot(result, t[order], x[order], args.plot)
+            _, t, x, _ = drop_strays(log_ns[order], t[order], x[order])
+            plot(result, t, x, args.plot)
     except bag_io.BagError as exc:
         raise UsageError(str(exc)) from None
-    except OSError as exc:
-        raise UsageError(f'{args.plot}: cannot write the plot: {exc.strerror or exc}') from None
+    except (OSError, ValueError) as exc:
+        raise UsageError(f'{args.plot}: cannot write the plot: '
+                         f'{getattr(exc, "strerror", None) or _one_line(exc)}') from None
+    if result['stray_samples']:
+        print(f'gear-ros analyze: warning: skipped {result["stray_samples"]} {topics.STATE} '
+              f'samples stamped far outside the run (sim time {result["t_start"]:.6g} .. '
+              f'{result["t_end"]:.6g} s kept)', file=sys.stderr)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0

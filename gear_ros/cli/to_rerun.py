@@ -214,16 +214,44 @@ def add_arguments(parser):
                         'period)')
 
 
+def _check_writable(out):
+    """
+    Raise UsageError unless ``out`` can be written; return True if this created it.
+
+    One byte is written and taken back, so a full disk is reported here in one line (Rerun's
+    file sink reports a write error it meets later only in its log).
+    """
+    existed = True
+    try:
+        existed = out.exists()
+        with open(out, 'ab') as f:
+            size = f.tell()
+            f.write(b'\0')
+            f.flush()
+            f.truncate(size)
+    except OSError as exc:
+        if not existed:
+            try:
+                out.unlink(missing_ok=True)
+            except OSError:
+                pass
+        raise UsageError(f'{out}: cannot write: {exc.strerror or exc}') from None
+    return not existed
+
+
 def run(args):
     """Convert; print one summary line."""
     src = Path(args.mcap)
     out = Path(args.output) if args.output else src.with_suffix('.rrd')
     if out.suffix != '.rrd':
         raise UsageError(f'{out}: the output name must end in .rrd')
-    if out.resolve() == src.resolve():
-        raise UsageError(f'{out}: the output must not be the input file')
-    if not out.parent.is_dir():
-        raise UsageError(f'{out}: directory {out.parent} does not exist')
+    try:
+        if out.resolve() == src.resolve():
+            raise UsageError(f'{out}: the output must not be the input file')
+        if not out.parent.is_dir():
+            raise UsageError(f'{out}: directory {out.parent} does not exist')
+    except OSError as exc:
+        raise UsageError(f'{out}: cannot write: {exc.strerror or exc}') from None
     if args.phase_interval is not None and not args.phase_interval > 0.0:
         raise UsageError(f'--phase-interval must be > 0, got {args.phase_interval}')
     plant = ctrl = None
@@ -233,9 +261,19 @@ def run(args):
             plant, ctrl = load_scenario(args.scenario)
         except (ValueError, OSError) as exc:
             raise UsageError(f'--scenario {args.scenario}: {exc}') from None
-    data = read_run(src, args.reader)
-    sink = write_rrd(data, out, plant, ctrl, recording_id=src.stem,
-                     phase_interval_s=args.phase_interval)
+    created = _check_writable(out)
+    try:
+        data = read_run(src, args.reader)
+        try:
+            sink = write_rrd(data, out, plant, ctrl, recording_id=src.stem,
+                             phase_interval_s=args.phase_interval)
+        except (ValueError, OSError, RuntimeError) as exc:
+            text = getattr(exc, 'strerror', None) or ' '.join(str(exc).split())[:200]
+            raise UsageError(f'{out}: cannot write: {text}') from None
+    except BaseException:
+        if created:
+            out.unlink(missing_ok=True)
+        raise
     span = (data.state_t[-1] - data.state_t[0]) * 1e-9
     print(f'{out}: {sink.samples} state samples over {span:.6g} s of sim time, '
           f'{sink.forces} commanded forces, {len(data.changes)} parameter events')

@@ -20,6 +20,7 @@ import dataclasses
 import io
 import json
 import math
+import mmap
 import os
 from pathlib import Path
 import re
@@ -27,15 +28,18 @@ import struct
 import sys
 import time
 from typing import Dict, List, NamedTuple
+import zlib
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
-from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Header, Message,
-                          Metadata, Schema)
-from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.records import (Attachment, Channel, Chunk, ChunkIndex, Header, Message, Metadata,
+                          Schema)
+from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
 import yaml
 
 PROFILE = 'ros2'
@@ -501,30 +505,333 @@ def _one_line(exc):
     return text if len(text) < 200 else text[:197] + '...'
 
 
-def check_bag(path, profile=PROFILE):
-    """
-    Raise :class:`BagError` unless ``path`` is a finished MCAP (of ``profile``, if given).
+# --- bounded structural check -----------------------------------------------------------------
+#
+# mcap's readers trust the file's length fields (a flipped bit can ask for a 4 GiB read), check
+# chunk CRCs only on request and without saying which chunk failed, and Rerun's MCAP reader hangs
+# on a chunk whose inner record lengths are wrong. So every file is first walked here, record by
+# record, with every length checked against the bytes that are really there: the framing of the
+# data and summary sections, each chunk (compression known, decompressed size capped, CRC when
+# stored, inner records framed exactly and agreeing with its message indexes), the summary CRC
+# and the chunk index offsets. The framing is parsed by hand because it carries the offsets the
+# errors name; record bodies are parsed with mcap's record classes.
 
-    Return the file size in bytes.
+MAX_CHUNK_BYTES = 1 << 30           # largest decompressed chunk accepted (1 GiB)
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
+_OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_DATA_END = 7, 8, 15
+_FOOTER_RECORD = 1 + 8 + 8 + 8 + 4
+_CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8       # chunk fields other than compression and records
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+_RECORD_HEAD = struct.Struct('<BQ')
+
+
+class CorruptChunk(Exception):
+    """A chunk that fails its checks; ``str()`` is the reason (one line)."""
+
+
+class BagLayout(NamedTuple):
+    """What :func:`verify` found: the chunk records' start offsets, in file order."""
+
+    size: int
+    chunk_offsets: List[int]
+
+
+def _strict(data):
+    """Return a mcap ``ReadDataStream`` over ``data`` whose short reads raise."""
+    return ReadDataStream(_ExactReader(io.BytesIO(data), len(data)))
+
+
+def _frame(buf, pos, end):
+    """Return ``(opcode, length)`` of the record at ``pos``; ``ValueError`` if it overruns."""
+    if pos + 9 > end:
+        raise ValueError(f'record at byte {pos}: {end - pos} bytes left, a record header needs 9')
+    opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
+    if length > end - pos - 9:
+        raise ValueError(f'record at byte {pos} (opcode {opcode:#04x}): length {length} runs '
+                         f'{length - (end - pos - 9)} bytes past the end of its section')
+    return opcode, length
+
+
+def _decompress(compression, data, size):
+    if compression == '':
+        if size != len(data):
+            raise CorruptChunk(f'uncompressed size {size} differs from its {len(data)} bytes')
+        return data
+    if size > MAX_CHUNK_BYTES:
+        raise CorruptChunk(f'decompressed size {size} bytes exceeds the limit of '
+                           f'{MAX_CHUNK_BYTES} bytes')
+    try:
+        if compression == 'zstd':
+            import zstandard
+            out = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data)).read(size + 1)
+        elif compression == 'lz4':
+            import lz4.frame
+            out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+        else:
+            raise CorruptChunk(f'unknown compression {compression!r}')
+    except CorruptChunk:
+        raise
+    except Exception as exc:  # noqa: B902 - zstandard.ZstdError, RuntimeError (lz4), ...
+        raise CorruptChunk(f'{compression} data does not decompress: {_one_line(exc)}') from None
+    if len(out) != size:
+        raise CorruptChunk(f'decompresses to {"more than " if len(out) > size else ""}'
+                           f'{min(len(out), size + 1) - (len(out) > size)} bytes, not the '
+                           f'{size} it declares')
+    return out
+
+
+def _walk_records(records, start, stop):
+    """Frame ``records[start:stop]`` exactly, record by record."""
+    pos = start
+    while pos < stop:
+        opcode, length = _frame(records, pos, stop)
+        if opcode == _OP_MESSAGE and length < _MESSAGE_FIXED:
+            raise CorruptChunk(f'message record at byte {pos} of the chunk is {length} bytes '
+                               f'long, less than the {_MESSAGE_FIXED} of its fields')
+        pos += 9 + length
+
+
+def chunk_records(chunk, message_offsets=None):
+    """
+    Return the records bytes of a mcap ``Chunk`` after checking it; :class:`CorruptChunk` if bad.
+
+    Checked: the compression, the decompressed size (at most :data:`MAX_CHUNK_BYTES`), the CRC
+    (when stored, i.e. non-zero), and that the inner records tile the data exactly; the message
+    offsets of the chunk's message indexes (``message_offsets``, optional) must be message
+    records. The message records are checked in bulk (numpy), what lies between them one by one.
+    """
+    records = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+    if chunk.uncompressed_crc:
+        crc = zlib.crc32(records)
+        if crc != chunk.uncompressed_crc:
+            raise CorruptChunk(f'CRC mismatch (stored {chunk.uncompressed_crc:#010x}, '
+                               f'computed {crc:#010x})')
+    try:
+        n = len(records)
+        offs = (np.unique(np.asarray(message_offsets, np.uint64)) if message_offsets is not None
+                else np.empty(0, np.uint64))
+        if offs.size:
+            if int(offs[-1]) + 9 > n:
+                raise CorruptChunk(f'a message index points to byte {int(offs[-1])}, past the '
+                                   f"chunk's {n} bytes")
+            buf = np.frombuffer(records, np.uint8)
+            ops = buf[offs]
+            lens = buf[offs[:, None] + np.arange(1, 9, dtype=np.uint64)].copy().view('<u8')[:, 0]
+            if np.any(ops != _OP_MESSAGE) or np.any(lens < _MESSAGE_FIXED):
+                raise CorruptChunk('a message index points to no message record')
+            if np.any(lens > np.uint64(n)):
+                raise CorruptChunk('a message record is longer than its chunk')
+            ends = offs + np.uint64(9) + lens
+            if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
+                raise CorruptChunk('message records overlap or run past the chunk')
+            _walk_records(records, 0, int(offs[0]))
+            for i in np.nonzero(ends[:-1] != offs[1:])[0]:
+                _walk_records(records, int(ends[i]), int(offs[i + 1]))
+            _walk_records(records, int(ends[-1]), n)
+        else:
+            _walk_records(records, 0, n)
+    except ValueError as exc:
+        raise CorruptChunk(f'inner {exc}') from None
+    return records
+
+
+def _read_chunk(body):
+    try:
+        return Chunk.read(_strict(body))
+    except (McapError, struct.error, UnicodeDecodeError) as exc:
+        raise CorruptChunk(f'unreadable chunk fields: {_one_line(exc)}') from None
+
+
+def _message_index_offsets(body):
+    """Return the message offsets of a MessageIndex record body (numpy), checking its framing."""
+    if len(body) < 6:
+        raise ValueError('message index record shorter than its fields')
+    (nbytes,) = struct.unpack_from('<I', body, 2)
+    if nbytes != len(body) - 6 or nbytes % 16:
+        raise ValueError(f'message index holds {len(body) - 6} bytes of entries but declares '
+                         f'{nbytes}')
+    return np.frombuffer(body, '<u8', offset=6).reshape(-1, 2)[:, 1]
+
+
+def _check_file(f, size, path):
+    """Walk ``f`` (a finished MCAP of ``size`` bytes) and return its :class:`BagLayout`."""
+    head = f.read(len(MAGIC))
+    if head != MAGIC:
+        raise BagError(f'{path}: not an MCAP file (no MCAP magic at the start)')
+    f.seek(max(size - len(MAGIC), 0))
+    if size < 2 * len(MAGIC) + _FOOTER_RECORD or f.read(len(MAGIC)) != MAGIC:
+        raise BagError(f'{path}: unfinished MCAP (no footer: truncated, or the writer '
+                       f'was killed); repair it with: gear-ros recover {path} FIXED.mcap')
+    footer_at = size - len(MAGIC) - _FOOTER_RECORD
+    f.seek(footer_at)
+    footer = f.read(_FOOTER_RECORD)
+    opcode, length, summary_start, summary_offset_start, summary_crc = struct.unpack(
+        '<BQQQI', footer)
+    if opcode != _OP_FOOTER or length != _FOOTER_RECORD - 9:
+        raise BagError(f'{path}: corrupt MCAP: no footer record before the closing magic')
+    if summary_start and not len(MAGIC) < summary_start <= footer_at:
+        raise BagError(f'{path}: corrupt MCAP: the footer puts the summary at byte '
+                       f'{summary_start}, outside the file')
+    if summary_offset_start and not summary_start <= summary_offset_start <= footer_at:
+        raise BagError(f'{path}: corrupt MCAP: the footer puts the summary offsets at byte '
+                       f'{summary_offset_start}, outside the summary')
+    f.seek(0)
+    with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        data_end = summary_start or footer_at
+        if summary_start and summary_crc:
+            crc = zlib.crc32(mm[summary_start:footer_at + 1 + 8 + 8 + 8])
+            if crc != summary_crc:
+                raise BagError(f'{path}: corrupt MCAP: summary CRC mismatch (stored '
+                               f'{summary_crc:#010x}, computed {crc:#010x})')
+        try:
+            chunk_offsets, index_offsets = _check_data(mm, data_end, path)
+            chunk_index_offsets = _check_summary(mm, summary_start, footer_at)
+        except ValueError as exc:
+            raise BagError(f'{path}: corrupt MCAP: {_one_line(exc)}') from None
+    known = set(chunk_offsets)
+    for offset, length, message_indexes in chunk_index_offsets:
+        if offset not in known:
+            raise BagError(f'{path}: corrupt MCAP: the summary lists a chunk at byte {offset}, '
+                           'where there is none')
+        if not set(message_indexes) <= index_offsets:
+            raise BagError(f'{path}: corrupt MCAP: the summary points the chunk at byte '
+                           f'{offset} to message indexes that are not there')
+    return BagLayout(size, chunk_offsets)
+
+
+def _check_data(mm, data_end, path):
+    pos = len(MAGIC)
+    opcode, length = _frame(mm, pos, data_end)
+    if opcode != _OP_HEADER:
+        raise ValueError(f'the first record is opcode {opcode:#04x}, not a header')
+    chunks, pending, index_offsets = [], None, set()
+
+    def close(pending):
+        k, offset, chunk, offsets = pending
+        try:
+            chunk_records(chunk, np.concatenate(offsets) if offsets else None)
+        except CorruptChunk as exc:
+            raise BagError(f'{path}: corrupt MCAP: chunk {k} (at byte {offset}): {exc}; '
+                           f'`gear-ros recover {path} FIXED.mcap` keeps the other chunks'
+                           ) from None
+
+    while pos < data_end:
+        opcode, length = _frame(mm, pos, data_end)
+        body_at = pos + 9
+        if opcode == _OP_CHUNK:
+            if pending is not None:
+                close(pending)
+            try:
+                chunk = _read_chunk(mm[body_at:body_at + length])
+            except CorruptChunk as exc:
+                raise BagError(f'{path}: corrupt MCAP: chunk {len(chunks)} (at byte {pos}): '
+                               f'{exc}') from None
+            pending = (len(chunks), pos, chunk, [])
+            chunks.append(pos)
+        elif opcode == _OP_MESSAGE_INDEX:
+            if pending is None:
+                raise ValueError(f'message index at byte {pos} follows no chunk')
+            pending[3].append(_message_index_offsets(mm[body_at:body_at + length]))
+            index_offsets.add(pos)
+        else:
+            if pending is not None:
+                close(pending)
+                pending = None
+            if opcode == _OP_DATA_END:
+                pos = body_at + length
+                break
+        pos = body_at + length
+    if pending is not None:
+        close(pending)
+    return chunks, index_offsets
+
+
+def _check_summary(mm, summary_start, footer_at):
+    """Frame the summary section; return the chunk indexes' (offset, length, index offsets)."""
+    out = []
+    pos = summary_start or footer_at
+    while pos < footer_at:
+        opcode, length = _frame(mm, pos, footer_at)
+        if opcode == _OP_CHUNK_INDEX:
+            try:
+                index = ChunkIndex.read(_strict(mm[pos + 9:pos + 9 + length]))
+            except (McapError, struct.error) as exc:
+                raise ValueError(f'chunk index at byte {pos}: {_one_line(exc)}') from None
+            out.append((index.chunk_start_offset, index.chunk_length,
+                        list(index.message_index_offsets.values())))
+        pos += 9 + length
+    return out
+
+
+_VERIFIED = {}
+
+
+def verify(path):
+    """
+    Check that ``path`` is a whole, intact MCAP; return its :class:`BagLayout`.
+
+    Raises :class:`BagError` (one line) naming the first problem: a corrupt chunk by its
+    index (from 0, in file order) and byte offset. Bounded: no read past the file, no chunk
+    decompressed beyond :data:`MAX_CHUNK_BYTES`. Remembered per (file, size, mtime).
     """
     p = Path(path)
-    if not p.exists():
-        raise BagError(f'{path}: no such file')
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise BagError(f'{path}: no such file') from None
+    except OSError as exc:
+        raise BagError(f'{path}: cannot read: {_one_line(exc)}') from None
     if p.is_dir():
         raise BagError(f'{path}: is a directory, not an MCAP file')
-    size = p.stat().st_size
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key not in _VERIFIED:
+        try:
+            with open(p, 'rb') as f:
+                layout = _check_file(f, st.st_size, path)
+        except OSError as exc:
+            raise BagError(f'{path}: cannot read: {_one_line(exc)}') from None
+        _VERIFIED.clear()
+        _VERIFIED[key] = layout
+    return _VERIFIED[key]
+
+
+class _BoundedFile:
+    """Seekable read-only file view whose reads past the end raise instead of allocating."""
+
+    def __init__(self, f, size):
+        self._f = f
+        self._size = size
+
+    def seekable(self):
+        return True
+
+    def seek(self, offset, whence=io.SEEK_SET):
+        return self._f.seek(offset, whence)
+
+    def tell(self):
+        return self._f.tell()
+
+    def read(self, n=-1):
+        left = self._size - self._f.tell()
+        if n is None or n < 0:
+            n = left
+        if n > left:                        # a corrupt length: refuse before allocating it
+            raise EndOfFile(f'a read of {n} bytes at byte {self._f.tell()} runs past the end of '
+                            f'the file ({left} bytes left)')
+        return self._f.read(n)
+
+
+def check_bag(path, profile=PROFILE):
+    """
+    Raise :class:`BagError` unless ``path`` is a finished, intact MCAP (of ``profile``).
+
+    Return the file size in bytes. The structure, chunk CRCs and summary are checked by
+    :func:`verify`.
+    """
+    layout = verify(path)
     try:
-        with open(p, 'rb') as f:
-            head = f.read(len(MAGIC))
-            if head != MAGIC:
-                raise BagError(f'{path}: not an MCAP file (no MCAP magic at the start)')
-            f.seek(max(size - len(MAGIC), 0))
-            tail = f.read(len(MAGIC))
-            if size < 2 * len(MAGIC) or tail != MAGIC:
-                raise BagError(f'{path}: unfinished MCAP (no footer: truncated, or the writer '
-                               f'was killed); repair it with: gear-ros recover {path} FIXED.mcap')
-            f.seek(0)
-            reader = make_reader(f)
+        with open(path, 'rb') as f:
+            reader = make_reader(_BoundedFile(f, layout.size))
             header = reader.get_header()
             reader.get_summary()
     except OSError as exc:
@@ -534,14 +841,17 @@ def check_bag(path, profile=PROFILE):
     if profile is not None and header.profile != profile:
         raise BagError(f'{path}: MCAP profile is {header.profile!r}, expected {profile!r} '
                        '(not a ROS 2 bag)')
-    return size
+    return layout.size
 
 
-def _open_reader(f, path):
-    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+_READ_ERRORS = (McapError, struct.error, ValueError, KeyError, UnicodeDecodeError)
+
+
+def _open_reader(f, path, size):
+    reader = make_reader(_BoundedFile(f, size), decoder_factories=[DecoderFactory()])
     try:
         summary = reader.get_summary()
-    except (McapError, struct.error, ValueError) as exc:
+    except _READ_ERRORS as exc:
         raise BagError(f'{path}: corrupt MCAP: {_one_line(exc)}') from None
     return reader, summary
 
@@ -550,8 +860,11 @@ def describe(path):
     """Return a :class:`BagSummary` of a finished ros2 MCAP; :class:`BagError` otherwise."""
     size = check_bag(path)
     with open(path, 'rb') as f:
-        reader, summary = _open_reader(f, path)
-        header = reader.get_header()
+        reader, summary = _open_reader(f, path, size)
+        try:
+            header = reader.get_header()
+        except _READ_ERRORS as exc:
+            raise BagError(f'{path}: corrupt MCAP: {_one_line(exc)}') from None
         stats = summary.statistics if summary is not None else None
         if summary is None or stats is None:
             return _describe_by_scan(path, size, header)
@@ -578,7 +891,8 @@ def _describe_by_scan(path, size, header):
     by_topic, start, end, count, chunks = {}, None, None, 0, 0
     with open(path, 'rb') as f:
         try:
-            for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            for schema, channel, message in make_reader(_BoundedFile(f, size)).iter_messages(
+                    log_time_order=False):
                 entry = by_topic.setdefault(channel.topic, {
                     'type': schema.name if schema else '', 'count': 0,
                     'format': channel.message_encoding,
@@ -588,7 +902,7 @@ def _describe_by_scan(path, size, header):
                 count += 1
                 start = message.log_time if start is None else min(start, message.log_time)
                 end = message.log_time if end is None else max(end, message.log_time)
-        except (McapError, struct.error, ValueError) as exc:
+        except _READ_ERRORS as exc:
             raise BagError(f'{path}: corrupt MCAP: {_one_line(exc)}') from None
     start, end = (start or 0), (end or 0)
     return BagSummary(
@@ -601,10 +915,10 @@ def _describe_by_scan(path, size, header):
 
 
 def _iter(path, topics, start_ns, decoded):
-    check_bag(path)
+    size = check_bag(path)
     topic_list = None if topics is None else list(topics)
     with open(path, 'rb') as f:
-        reader, _ = _open_reader(f, path)
+        reader, _ = _open_reader(f, path, size)
         try:
             if decoded:
                 for schema, channel, message, obj in reader.iter_decoded_messages(
@@ -620,7 +934,8 @@ def _iter(path, topics, start_ns, decoded):
                         schema.encoding if schema else '',
                         schema.data.decode('utf-8', 'replace') if schema else '',
                         dict(channel.metadata))
-        except (McapError, struct.error) as exc:
+        except _READ_ERRORS + (IndexError, TypeError, OverflowError) as exc:
+            # mcap_ros2's CDR decoder: a message that does not match its schema
             raise BagError(f'{path}: corrupt MCAP: {_one_line(exc)}') from None
 
 
@@ -702,7 +1017,13 @@ def parameter_timeline(path, topic=PARAMETER_EVENTS):
 
 @dataclasses.dataclass(frozen=True)
 class RecoverReport:
-    """What :func:`recover` kept. ``source_finished``: the source already had its footer."""
+    """
+    What :func:`recover` kept. ``source_finished``: the source already had its footer.
+
+    ``skipped``: the corrupt parts left out, each ``{'chunk', 'offset', 'end', 'reason'}``
+    (``chunk``: the chunk's index in file order from 0, ``None`` for a region that was not one
+    chunk); ``messages_dropped``: messages whose channel definition was lost with them.
+    """
 
     src: str
     dst: str
@@ -713,6 +1034,8 @@ class RecoverReport:
     messages_kept: int
     topics: Dict[str, int]
     stopped: str
+    skipped: List[dict] = dataclasses.field(default_factory=list)
+    messages_dropped: int = 0
 
     def to_dict(self):
         """Return a JSON-ready dict."""
@@ -746,13 +1069,17 @@ class _ExactReader:
 
 def recover(src, dst, overwrite=False):
     """
-    Rebuild a finished MCAP at ``dst`` from ``src`` truncated anywhere.
+    Rebuild a finished MCAP at ``dst`` from ``src`` truncated or corrupted anywhere.
 
     Every record that is complete up to the cut is kept: schemas, channels, metadata,
-    attachments, messages outside chunks, and every chunk whose data is whole (and passes its
-    CRC); message indexes and the summary are rebuilt (the output is uncompressed).
-    Raises :class:`BagError` if ``src`` is missing or not MCAP, or ``dst`` exists (unless
-    ``overwrite``) or is ``src``.
+    attachments, messages outside chunks, and every chunk that passes the checks of
+    :func:`chunk_records` (CRC included). A corrupt chunk is left out and reading goes on with
+    the next one (after a corrupt length field: the next chunk that checks out, found by
+    scanning); the report lists what was skipped. Channel definitions lost with a corrupt chunk
+    are taken from the source's summary when it is intact. Message indexes and the summary are
+    rebuilt (the output is uncompressed). Raises :class:`BagError` if ``src`` is missing or
+    not MCAP, or ``dst`` exists (unless ``overwrite``) or is ``src``; ``OSError`` if ``dst``
+    cannot be written.
     """
     src_p, dst_p = Path(src), Path(dst)
     if not src_p.exists():
@@ -769,95 +1096,203 @@ def recover(src, dst, overwrite=False):
     with open(src_p, 'rb') as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise BagError(f'{src}: not an MCAP file (no MCAP magic at the start)')
-        f.seek(0)
-        exact = _ExactReader(f, total)
-        records = StreamReader(exact, emit_chunks=True, record_size_limit=None).records
+        if total < len(MAGIC) + 9:
+            raise BagError(f'{src}: too short to hold an MCAP header (nothing to recover)')
         tmp = dst_p.with_name(dst_p.name + '.recovering')
         try:
-            with open(tmp, 'wb') as out_f:
-                result = _copy_records(records, exact, out_f, src)
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                with open(tmp, 'wb') as out_f:
+                    result = _Recovery(mm, total).run(out_f)
+            if result is None:
+                raise BagError(f'{src}: too short to hold an MCAP header (nothing to recover)')
             os.replace(tmp, dst_p)
         finally:
             if tmp.exists():
                 tmp.unlink()
-    finished, used, chunks, topics, stopped = result
-    return RecoverReport(src=str(src), dst=str(dst), source_finished=finished,
-                         bytes_total=total, bytes_used=used, chunks_kept=chunks,
-                         messages_kept=sum(topics.values()), topics=topics, stopped=stopped)
+    return RecoverReport(src=str(src), dst=str(dst), source_finished=result.finished,
+                         bytes_total=total, bytes_used=result.used, chunks_kept=result.chunks,
+                         messages_kept=sum(result.topics.values()), topics=result.topics,
+                         stopped=result.stopped, skipped=result.skipped,
+                         messages_dropped=result.dropped)
 
 
-def _copy_records(records, exact, out_f, src):
-    writer = None
-    schemas, schema_ids, channel_ids, channel_topic, topics = {}, {}, {}, {}, {}
-    chunks, used, finished = 0, 0, False
-    stopped = 'end of file'
+def _summary_definitions(mm, total):
+    """Schemas and channels of an intact summary (CRC checked when stored); else empty."""
+    schemas, channels = {}, {}
+    try:
+        if total < 2 * len(MAGIC) + _FOOTER_RECORD or mm[total - len(MAGIC):] != MAGIC:
+            return schemas, channels
+        footer_at = total - len(MAGIC) - _FOOTER_RECORD
+        opcode, length, start, _, crc = struct.unpack('<BQQQI', mm[footer_at:total - 8])
+        if opcode != _OP_FOOTER or not len(MAGIC) < start <= footer_at:
+            return schemas, channels
+        if crc and zlib.crc32(mm[start:footer_at + 25]) != crc:
+            return schemas, channels
+        pos = start
+        while pos < footer_at:
+            opcode, length = _frame(mm, pos, footer_at)
+            body = mm[pos + 9:pos + 9 + length]
+            if opcode == _OP_SCHEMA:
+                schema = Schema.read(_strict(body))
+                schemas[schema.id] = schema
+            elif opcode == _OP_CHANNEL:
+                channel = Channel.read(_strict(body))
+                channels[channel.id] = channel
+            pos += 9 + length
+    except _READ_ERRORS:
+        return {}, {}
+    return schemas, channels
 
-    def add_channel(channel):
-        if channel.id in channel_ids:
-            return
+
+def _next_chunk(mm, start, total):
+    """Return the offset of the first chunk at or after ``start`` that checks out, or None."""
+    pos = start
+    while True:
+        pos = mm.find(b'\x06', pos, max(total - 9, pos))
+        if pos < 0:
+            return None
+        (length,) = struct.unpack_from('<Q', mm, pos + 1)
+        if _CHUNK_FIXED <= length <= total - pos - 9:
+            try:
+                chunk_records(_read_chunk(mm[pos + 9:pos + 9 + length]))
+                return pos
+            except CorruptChunk:
+                pass
+        pos += 1
+
+
+class _Result(NamedTuple):
+    finished: bool
+    used: int
+    chunks: int
+    topics: Dict[str, int]
+    stopped: str
+    skipped: List[dict]
+    dropped: int
+
+
+class _Recovery:
+    """One pass over a damaged MCAP (an mmap), copying what checks out into a new writer."""
+
+    def __init__(self, mm, total):
+        self.mm, self.total = mm, total
+        self.writer = None
+        self.schemas, self.channels = _summary_definitions(mm, total)   # fallbacks
+        self.schema_ids, self.channel_ids, self.channel_topic, self.topics = {}, {}, {}, {}
+        self.dropped = 0
+
+    def add_channel(self, channel):
+        if channel.id in self.channel_ids:
+            return True
         sid = 0
         if channel.schema_id:
-            if channel.schema_id not in schema_ids:
-                schema = schemas[channel.schema_id]
-                schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding,
-                                                               schema.data)
-            sid = schema_ids[channel.schema_id]
-        channel_ids[channel.id] = writer.register_channel(
+            if channel.schema_id not in self.schema_ids:
+                schema = self.schemas.get(channel.schema_id)
+                if schema is None:
+                    return False
+                self.schema_ids[schema.id] = self.writer.register_schema(
+                    schema.name, schema.encoding, schema.data)
+            sid = self.schema_ids[channel.schema_id]
+        self.channel_ids[channel.id] = self.writer.register_channel(
             channel.topic, channel.message_encoding, sid, dict(channel.metadata))
-        channel_topic[channel.id] = channel.topic
-        topics.setdefault(channel.topic, 0)
+        self.channel_topic[channel.id] = channel.topic
+        self.topics.setdefault(channel.topic, 0)
+        return True
 
-    def add_message(message):
-        writer.add_message(channel_id=channel_ids[message.channel_id],
-                           log_time=message.log_time, data=message.data,
-                           publish_time=message.publish_time, sequence=message.sequence)
-        topics[channel_topic[message.channel_id]] += 1
+    def add_message(self, message):
+        if message.channel_id not in self.channel_ids:
+            known = self.channels.get(message.channel_id)
+            if known is None or not self.add_channel(known):
+                self.dropped += 1
+                return
+        self.writer.add_message(channel_id=self.channel_ids[message.channel_id],
+                                log_time=message.log_time, data=message.data,
+                                publish_time=message.publish_time, sequence=message.sequence)
+        self.topics[self.channel_topic[message.channel_id]] += 1
 
-    try:
-        for record in records:
-            if writer is None:
-                if not isinstance(record, Header):
-                    stopped = 'no header record after the magic'
+    def add(self, record):
+        if isinstance(record, Schema):
+            self.schemas.setdefault(record.id, record)
+        elif isinstance(record, Channel):
+            self.channels.setdefault(record.id, record)
+            self.add_channel(record)
+        elif isinstance(record, Message):
+            self.add_message(record)
+
+    def run(self, out_f):
+        mm, total = self.mm, self.total
+        pos, used, chunk_no, kept, finished = len(MAGIC), len(MAGIC), 0, 0, False
+        skipped, stopped = [], 'end of file'
+        while pos < total:
+            try:
+                opcode, length = _frame(mm, pos, total)
+            except ValueError as exc:
+                resume = _next_chunk(mm, pos + 1, total) if self.writer else None
+                if resume is None:
+                    stopped = f'cut in the record at byte {pos}: {exc}'
                     break
-                writer = Writer(out_f, compression=CompressionType.NONE)
-                writer.start(profile=record.profile, library=record.library)
-            elif isinstance(record, Schema):
-                schemas.setdefault(record.id, record)
-            elif isinstance(record, Channel):
-                add_channel(record)
-            elif isinstance(record, Message):
-                add_message(record)
-            elif isinstance(record, Chunk):
-                try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except Exception as exc:  # noqa: B902 - any decompression/CRC failure
-                    stopped = f'corrupt chunk after byte {used}: {_one_line(exc)}'
+                chunk = chunk_no if mm[pos] == _OP_CHUNK else None
+                chunk_no += chunk is not None
+                skipped.append({'chunk': chunk, 'offset': pos, 'end': resume,
+                                'reason': f'unreadable: {exc}'})
+                pos = resume
+                continue
+            end = pos + 9 + length
+            body = mm[pos + 9:end]
+            try:
+                if self.writer is None:
+                    if opcode != _OP_HEADER:
+                        stopped = 'no header record after the magic'
+                        break
+                    header = Header.read(_strict(body))
+                    self.writer = Writer(out_f, compression=CompressionType.NONE)
+                    self.writer.start(profile=header.profile, library=header.library)
+                elif opcode == _OP_CHUNK:
+                    try:
+                        chunk = _read_chunk(body)
+                        records = chunk_records(chunk)
+                    except CorruptChunk as exc:
+                        skipped.append({'chunk': chunk_no, 'offset': pos, 'end': end,
+                                        'reason': str(exc)})
+                    else:
+                        plain = Chunk(compression='', data=records, uncompressed_crc=0,
+                                      uncompressed_size=len(records),
+                                      message_start_time=chunk.message_start_time,
+                                      message_end_time=chunk.message_end_time)
+                        for item in breakup_chunk(plain):   # kept whole or not at all
+                            self.add(item)
+                        kept += 1
+                    chunk_no += 1
+                elif opcode == _OP_SCHEMA:
+                    self.add(Schema.read(_strict(body)))
+                elif opcode == _OP_CHANNEL:
+                    self.add(Channel.read(_strict(body)))
+                elif opcode == _OP_MESSAGE:
+                    self.add(Message.read(_strict(body), length))
+                elif opcode == 0x0C:                                        # Metadata
+                    record = Metadata.read(_strict(body))
+                    self.writer.add_metadata(record.name, dict(record.metadata))
+                elif opcode == 0x09:                                        # Attachment
+                    record = Attachment.read(_strict(body))
+                    self.writer.add_attachment(record.create_time, record.log_time,
+                                               record.name, record.media_type, record.data)
+                elif opcode == _OP_DATA_END:
+                    stopped = 'end of the data section'
+                elif opcode == _OP_FOOTER:
+                    finished = mm[end:end + len(MAGIC)] == MAGIC
+                    stopped = ('footer (the file was finished)' if finished
+                               else f'footer at byte {pos} without the closing magic')
+                    used = end
                     break
-                for item in inner:     # a chunk is kept whole or not at all
-                    if isinstance(item, Schema):
-                        schemas.setdefault(item.id, item)
-                    elif isinstance(item, Channel):
-                        add_channel(item)
-                    elif isinstance(item, Message):
-                        add_message(item)
-                chunks += 1
-            elif isinstance(record, Metadata):
-                writer.add_metadata(record.name, dict(record.metadata))
-            elif isinstance(record, Attachment):
-                writer.add_attachment(record.create_time, record.log_time, record.name,
-                                      record.media_type, record.data)
-            elif isinstance(record, DataEnd):
-                stopped = 'end of the data section'
-            elif isinstance(record, Footer):
-                finished = True
-                stopped = 'footer (the file was finished)'
-            used = exact.pos
-    except _Truncated as exc:
-        finished = False                     # even a whole footer needs its closing magic
-        stopped = f'cut in the record at byte {used}: {exc}'
-    except (McapError, struct.error, ValueError, KeyError, UnicodeDecodeError) as exc:
-        stopped = f'unreadable record after byte {used}: {_one_line(exc)}'
-    if writer is None:
-        raise BagError(f'{src}: too short to hold an MCAP header (nothing to recover)')
-    writer.finish()
-    return finished, used, chunks, topics, stopped
+            except _READ_ERRORS as exc:
+                if self.writer is None:
+                    stopped = f'unreadable header: {_one_line(exc)}'
+                    break
+                skipped.append({'chunk': None, 'offset': pos, 'end': end,
+                                'reason': f'unreadable record (opcode {opcode:#04x}): '
+                                          f'{_one_line(exc)}'})
+            pos = used = end
+        if self.writer is None:
+            return None
+        self.writer.finish()
+        return _Result(finished, used, kept, self.topics, stopped, skipped, self.dropped)

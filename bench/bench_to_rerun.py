@@ -99,6 +99,11 @@ def main(argv=None):
     t_write = time.perf_counter() - t0
     to_rerun.read_run(mcap)                     # warm-up: imports, first pyarrow conversions
 
+    bag_io._VERIFIED.clear()                    # the check of the file is part of each run
+    t0 = time.perf_counter()
+    bag_io.verify(mcap)
+    t_verify = time.perf_counter() - t0
+    bag_io._VERIFIED.clear()
     t0 = time.perf_counter()
     data = to_rerun.read_run(mcap)
     t_decode = time.perf_counter() - t0
@@ -118,6 +123,7 @@ def main(argv=None):
 
     total = t_decode + t_log
     rows = [('write MCAP (numpy CDR + mcap Writer)', t_write),
+            ('check: bag_io.verify (part of decode)', t_verify),
             ('decode: rerun McapReader (ros2_reflection)', t_decode),
             ('log: RerunSink send_columns + .rrd close', t_log),
             ('to-rerun total (decode + log)', total),

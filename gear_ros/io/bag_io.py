@@ -608,15 +608,14 @@ def chunk_records(chunk, message_offsets=None):
                                f'computed {crc:#010x})')
     try:
         n = len(records)
-        offs = (np.unique(np.asarray(message_offsets, np.uint64)) if message_offsets is not None
+        offs = (np.sort(np.asarray(message_offsets, np.uint64)) if message_offsets is not None
                 else np.empty(0, np.uint64))
         if offs.size:
             if int(offs[-1]) + 9 > n:
                 raise CorruptChunk(f'a message index points to byte {int(offs[-1])}, past the '
                                    f"chunk's {n} bytes")
-            buf = np.frombuffer(records, np.uint8)
-            ops = buf[offs]
-            lens = buf[offs[:, None] + np.arange(1, 9, dtype=np.uint64)].copy().view('<u8')[:, 0]
+            ops = np.frombuffer(records, np.uint8)[offs]
+            lens = _gather_u64(records, offs + np.uint64(1))
             if np.any(ops != _OP_MESSAGE) or np.any(lens < _MESSAGE_FIXED):
                 raise CorruptChunk('a message index points to no message record')
             if np.any(lens > np.uint64(n)):
@@ -633,6 +632,13 @@ def chunk_records(chunk, message_offsets=None):
     except ValueError as exc:
         raise CorruptChunk(f'inner {exc}') from None
     return records
+
+
+def _gather_u64(data, at):
+    """Return the little-endian uint64 at each byte offset ``at`` of ``data`` (in bounds)."""
+    # a view whose element i is the (unaligned) uint64 starting at byte i: one gather
+    words = np.ndarray((len(data) - 7,), dtype='<u8', buffer=data, strides=(1,))
+    return words[at]
 
 
 def _read_chunk(body):

@@ -181,6 +181,35 @@ def test_rerun_gets_no_chunk_with_bad_inner_lengths(run_file, tmp_path):
     assert f'chunk 1 (at byte {offset}): inner' in err or 'longer than its chunk' in err, err
 
 
+def test_ros2_bag_info_checks_the_files_of_a_bag_folder(run_file, tmp_path):
+    from gear_ros.ros2cli import bag
+    folder = tmp_path / 'run'
+    folder.mkdir()
+    good = folder / 'run_0.mcap'
+    good.write_bytes(run_file.read_bytes())
+    bag.write_metadata(str(folder), str(good))
+    assert _verb('ros2 bag info', folder, tmp_path)['rc'] == 0
+    offset, start, end, _ = chunks_of(good)[2]
+    flipped(run_file, good, start + 10)
+    err = _one_line_error('ros2 bag info', _verb('ros2 bag info', folder, tmp_path))
+    assert err.startswith('[ERROR] [ros2bag]: ') and f'chunk 2 (at byte {offset})' in err, err
+
+
+def test_undecodable_message_with_a_good_crc_is_one_line(tmp_path):
+    """A JointState whose name count says 2**31 - 1: CRC fine, the decoders must say no."""
+    path = tmp_path / 'cdr.mcap'
+    with bag_io.Ros2McapWriter(path) as w:
+        w.add_topic('/gear/state', JS)
+        raw = bytearray(w.encode(JS, _state(1)))
+        struct.pack_into('<I', raw, raw.index(struct.pack('<I', 1), 16), 2**31 - 1)
+        for i in range(20):
+            w.write('/gear/state', _state(i), T0 + i)
+        w.write('/gear/state', bytes(raw), T0 + 20)
+    for verb in ('analyze', 'to-rerun'):
+        err = _one_line_error(verb, _verb(verb, path, tmp_path))
+        assert 'decoded 20 of 21' in err or 'corrupt MCAP' in err, err
+
+
 def test_sizes_beyond_the_file_or_the_cap_are_one_line_errors(tmp_path, monkeypatch, capsys):
     src = write_run(tmp_path / 'z.mcap', n=200, chunks=2, compression='zstd')
     assert bag_io.describe(src).message_count == 402

@@ -9,8 +9,10 @@ tests compare against. JointState values are element 0 of each array (NaN when e
 Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes.
 """
 from dataclasses import dataclass, field
+import os
 from pathlib import Path
 import re
+import sys
 from typing import List, Tuple
 
 from gear_ros import topics
@@ -66,8 +68,9 @@ def read_run(path, reader='rerun'):
     except (ValueError, OSError) as exc:
         raise UsageError(f'{path}: cannot decode: {" ".join(str(exc).split())}') from None
     if run.state_t.size != info.count:
+        hint = '; --reader mcap_ros2 says why' if reader == 'rerun' else ''
         raise UsageError(f'{path}: decoded {run.state_t.size} of {info.count} {topics.STATE} '
-                         f'messages (reader {reader})')
+                         f'messages (reader {reader}{hint})')
     return run
 
 
@@ -107,6 +110,10 @@ def _message_column(batch):
 
 
 def _read_rerun(path, wanted):
+    # Rerun's decoder logs every message it cannot decode on stderr (many lines); the count
+    # check in read_run reports that in one line instead. Only before rerun starts its logger.
+    if 'rerun' not in sys.modules and not os.environ.get('RUST_LOG'):
+        os.environ['RUST_LOG'] = 'warn,re_mcap=off'
     from rerun.chunk import McapReader
     reader = McapReader(str(path), decoders=['ros2_reflection'],
                         include_topic_regex=[f'^{re.escape(t)}$' for t in wanted])

@@ -345,8 +345,12 @@ def bag_information(bag_path):
             if os.path.isfile(os.path.join(bag_path, METADATA)) else None
         if info is None:
             raise RuntimeError(error(f"Could not find metadata in bag directory '{bag_path}'"))
+        from gear_ros.io import bag_io
         try:
             files = list(info.get('relative_file_paths') or [])
+            for name in files:                  # the storage files must be intact too
+                if os.path.isfile(os.path.join(bag_path, name)):
+                    bag_io.verify(os.path.join(bag_path, name))
             topics = [(t['topic_metadata']['name'], t['topic_metadata']['type'],
                        int(t['message_count']), t['topic_metadata']['serialization_format'])
                       for t in info.get('topics_with_message_count') or []]
@@ -359,6 +363,8 @@ def bag_information(bag_path):
                 'duration_ns': int(info['duration']['nanoseconds']),
                 'start_ns': int(info['starting_time']['nanoseconds_since_epoch']),
                 'message_count': int(info['message_count']), 'topics': topics}
+        except bag_io.BagError as exc:
+            raise RuntimeError(error(str(exc)))
         except (KeyError, TypeError, ValueError) as exc:
             raise RuntimeError(error(f"Invalid bag metadata in '{bag_path}': missing or bad "
                                      f'{exc}'))

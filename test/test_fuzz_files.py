@@ -210,6 +210,33 @@ def test_undecodable_message_with_a_good_crc_is_one_line(tmp_path):
         assert 'decoded 20 of 21' in err or 'corrupt MCAP' in err, err
 
 
+@pytest.mark.parametrize('compression', ['zstd', 'lz4'])
+def test_compressed_chunks_are_checked_too(tmp_path, compression):
+    src = write_run(tmp_path / 'c.mcap', n=300, chunks=3, compression=compression)
+    assert bag_io.describe(src).message_count == 602
+    offset, start, end, _ = chunks_of(src)[1]
+    for k, pos in enumerate(range(start, end, max((end - start) // 7, 1))):
+        bad = flipped(src, tmp_path / f'c{k}.mcap', pos, bit=k % 8)
+        with pytest.raises(bag_io.BagError, match=f'chunk 1 \\(at byte {offset}\\): ') as err:
+            bag_io.describe(bad)
+        assert '\n' not in str(err.value)
+        report = bag_io.recover(bad, tmp_path / f'r{k}.mcap')
+        assert [s['chunk'] for s in report.skipped] == [1] and report.chunks_kept == 2
+
+
+def test_fields_outside_the_crc_are_checked(run_file, tmp_path):
+    """A chunk's time range and its message indexes are not CRC-covered: checked against it."""
+    offset, start, end, _ = chunks_of(run_file)[2]
+    cases = {offset + 9 + 3: 'its time range',                  # message_start_time
+             end + 9 + 2 + 4 + 16 + 2: 'message index time',    # second entry's log time
+             end + 9 + 2 + 4 + 16 + 8 + 1: 'message index points',  # second entry's offset
+             end + 9: 'message index channel'}                  # channel id
+    for k, (pos, text) in enumerate(cases.items()):
+        bad = flipped(run_file, tmp_path / f'f{k}.mcap', pos, bit=1)
+        with pytest.raises(bag_io.BagError, match=f'chunk 2 \\(at byte {offset}\\): .*{text}'):
+            bag_io.describe(bad)
+
+
 def test_sizes_beyond_the_file_or_the_cap_are_one_line_errors(tmp_path, monkeypatch, capsys):
     src = write_run(tmp_path / 'z.mcap', n=200, chunks=2, compression='zstd')
     assert bag_io.describe(src).message_count == 402
@@ -285,35 +312,40 @@ def test_unwritable_outputs_are_one_line_errors(run_file, tmp_path, capsys, verb
 # --- the fuzz test ----------------------------------------------------------------------------
 
 def mutants(src, tmp, seed=11):
-    """Write truncated and bit-flipped copies of ``src``; return ``[(name, path, in_crc)]``."""
+    """
+    Write truncated and bit-flipped copies of ``src``; return ``[(name, path, flag)]``.
+
+    ``flag``: ``'records'`` for a flip in a chunk's CRC-covered records, ``'chunk'`` for one in
+    a chunk's other fields or its message indexes (every reader must notice both), else False.
+    """
     data = src.read_bytes()
     chunks = chunks_of(src)
     rng = random.Random(seed)
     out = []
 
-    def add(name, blob, in_crc=False):
+    def add(name, blob, flag=False):
         path = tmp / f'{name}.mcap'
         path.write_bytes(blob)
-        out.append((name, str(path), in_crc))
+        out.append((name, str(path), flag))
 
     for cut in sorted(rng.sample(range(1, len(data)), 6)) + [len(data) - 1, len(data) - 30]:
         add(f'cut{cut}', data[:cut])
     positions = []
     for offset, start, end, _ in chunks[:3]:
-        positions += [(offset + rng.randrange(start - offset), False),   # chunk fields
-                      (start + rng.randrange(12), True),                  # first record header
-                      (rng.randrange(start, end), True)]                  # anywhere in records
-        positions.append((rng.randrange(end, end + 40), False))           # message indexes
+        positions += [(offset + rng.randrange(start - offset), 'chunk'),   # chunk fields
+                      (start + rng.randrange(12), 'records'),              # first record head
+                      (rng.randrange(start, end), 'records'),              # anywhere inside
+                      (rng.randrange(end, end + 40), 'chunk')]             # message indexes
     summary_start = struct.unpack_from('<Q', data, len(data) - 8 - 20)[0]
     positions += [(rng.randrange(summary_start, len(data)), False) for _ in range(5)]
     positions += [(rng.randrange(len(data)), None) for _ in range(5)]
-    for pos, in_crc in positions:
+    for pos, flag in positions:
         bit = rng.randrange(8)
-        if in_crc is None:
-            in_crc = any(start <= pos < end for _, start, end, _ in chunks)
+        if flag is None:
+            flag = any(start <= pos < end for _, start, end, _ in chunks) and 'records'
         blob = bytearray(data)
         blob[pos] ^= 1 << bit
-        add(f'flip{pos}.{bit}', bytes(blob), in_crc)
+        add(f'flip{pos}.{bit}', bytes(blob), flag)
     return out
 
 
@@ -328,7 +360,8 @@ def fuzz_cases(run_file):
 def test_fuzz_every_file_reader(fuzz_cases, tmp_path, verb):
     assert len(fuzz_cases) == 30
     results = _verb_cases(verb, [(name, path) for name, path, _ in fuzz_cases], tmp_path)
-    in_crc = {name for name, _, flag in fuzz_cases if flag}
+    must_fail = {name for name, _, flag in fuzz_cases if flag}
+    in_records = {name for name, _, flag in fuzz_cases if flag == 'records'}
     ok = 0
     for name, res in results.items():
         err = res['stderr'].strip()
@@ -340,9 +373,9 @@ def test_fuzz_every_file_reader(fuzz_cases, tmp_path, verb):
             assert not err or ': warning: ' in err, where
         else:
             assert res['rc'] == FAIL_RC.get(verb, 2) and err, where
-        if name in in_crc:        # a CRC-covered byte changed: always noticed
-            if verb == 'recover':
-                assert 'skipped chunk' in res['stdout'], where
-            else:
-                assert res['rc'] != 0 and 'CRC mismatch' in err, where
+        if name in must_fail:     # a chunk or its message indexes changed: always noticed
+            if verb != 'recover':
+                assert res['rc'] != 0 and 'chunk ' in err, where
+        if name in in_records and verb == 'recover':     # a CRC-covered byte: chunk skipped
+            assert 'skipped chunk' in res['stdout'], where
     assert ok < len(results) or verb == 'recover'    # recover repairs what it can

@@ -581,24 +581,30 @@ def _decompress(compression, data, size):
 
 
 def _walk_records(records, start, stop):
-    """Frame ``records[start:stop]`` exactly, record by record."""
-    pos = start
+    """Frame ``records[start:stop]`` exactly, record by record; return the messages seen."""
+    pos, messages = start, 0
     while pos < stop:
         opcode, length = _frame(records, pos, stop)
-        if opcode == _OP_MESSAGE and length < _MESSAGE_FIXED:
-            raise CorruptChunk(f'message record at byte {pos} of the chunk is {length} bytes '
-                               f'long, less than the {_MESSAGE_FIXED} of its fields')
+        if opcode == _OP_MESSAGE:
+            if length < _MESSAGE_FIXED:
+                raise CorruptChunk(f'message record at byte {pos} of the chunk is {length} '
+                                   f'bytes long, less than the {_MESSAGE_FIXED} of its fields')
+            messages += 1
         pos += 9 + length
+    return messages
 
 
-def chunk_records(chunk, message_offsets=None):
+def chunk_records(chunk, message_index=None):
     """
     Return the records bytes of a mcap ``Chunk`` after checking it; :class:`CorruptChunk` if bad.
 
     Checked: the compression, the decompressed size (at most :data:`MAX_CHUNK_BYTES`), the CRC
-    (when stored, i.e. non-zero), and that the inner records tile the data exactly; the message
-    offsets of the chunk's message indexes (``message_offsets``, optional) must be message
-    records. The message records are checked in bulk (numpy), what lies between them one by one.
+    (when stored, i.e. non-zero), and that the inner records tile the data exactly. With
+    ``message_index`` (the ``(log_time, offset, channel id)`` rows of the chunk's message
+    indexes, an ``(n, 3)`` array) its offsets must be message records with those log times and
+    channels, and the chunk's start and end times those of its messages (the fields the CRC
+    does not cover). The message records are checked in bulk (numpy), what lies between them
+    one by one.
     """
     records = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
     if chunk.uncompressed_crc:
@@ -608,27 +614,37 @@ def chunk_records(chunk, message_offsets=None):
                                f'computed {crc:#010x})')
     try:
         n = len(records)
-        offs = (np.sort(np.asarray(message_offsets, np.uint64)) if message_offsets is not None
-                else np.empty(0, np.uint64))
-        if offs.size:
-            if int(offs[-1]) + 9 > n:
-                raise CorruptChunk(f'a message index points to byte {int(offs[-1])}, past the '
-                                   f"chunk's {n} bytes")
-            ops = np.frombuffer(records, np.uint8)[offs]
-            lens = _gather_u64(records, offs + np.uint64(1))
-            if np.any(ops != _OP_MESSAGE) or np.any(lens < _MESSAGE_FIXED):
-                raise CorruptChunk('a message index points to no message record')
-            if np.any(lens > np.uint64(n)):
-                raise CorruptChunk('a message record is longer than its chunk')
-            ends = offs + np.uint64(9) + lens
-            if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
-                raise CorruptChunk('message records overlap or run past the chunk')
-            _walk_records(records, 0, int(offs[0]))
-            for i in np.nonzero(ends[:-1] != offs[1:])[0]:
-                _walk_records(records, int(ends[i]), int(offs[i + 1]))
-            _walk_records(records, int(ends[-1]), n)
-        else:
+        if message_index is None or not len(message_index):
             _walk_records(records, 0, n)
+            return records
+        order = np.argsort(message_index[:, 1], kind='stable')
+        offs, times = message_index[order, 1], message_index[order, 0]
+        if int(offs[-1]) + _MESSAGE_FIXED + 9 > n:
+            raise CorruptChunk(f'a message index points to byte {int(offs[-1])}, past the '
+                               f"chunk's {n} bytes")
+        ops = np.frombuffer(records, np.uint8)[offs]
+        lens = _gather_u64(records, offs + np.uint64(1))
+        if np.any(ops != _OP_MESSAGE) or np.any(lens < _MESSAGE_FIXED):
+            raise CorruptChunk('a message index points to no message record')
+        if np.any(lens > np.uint64(n)):
+            raise CorruptChunk('a message record is longer than its chunk')
+        ends = offs + np.uint64(9) + lens
+        if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
+            raise CorruptChunk('message records overlap or run past the chunk')
+        if np.any(_gather_u64(records, offs + np.uint64(9 + 2 + 4)) != times):
+            raise CorruptChunk("a message index time differs from its message's log time")
+        channels = _gather_u64(records, offs + np.uint64(9)) & np.uint64(0xFFFF)
+        if np.any(channels != message_index[order, 2]):
+            raise CorruptChunk("a message index channel differs from its message's channel")
+        unindexed = _walk_records(records, 0, int(offs[0]))
+        for i in np.nonzero(ends[:-1] != offs[1:])[0]:
+            unindexed += _walk_records(records, int(ends[i]), int(offs[i + 1]))
+        unindexed += _walk_records(records, int(ends[-1]), n)
+        if not unindexed and (chunk.message_start_time, chunk.message_end_time) != (
+                int(times.min()), int(times.max())):
+            raise CorruptChunk(f'its time range {chunk.message_start_time}..'
+                               f'{chunk.message_end_time} is not that of its messages, '
+                               f'{int(times.min())}..{int(times.max())}')
     except ValueError as exc:
         raise CorruptChunk(f'inner {exc}') from None
     return records
@@ -648,15 +664,17 @@ def _read_chunk(body):
         raise CorruptChunk(f'unreadable chunk fields: {_one_line(exc)}') from None
 
 
-def _message_index_offsets(body):
-    """Return the message offsets of a MessageIndex record body (numpy), checking its framing."""
+def _message_index_entries(body):
+    """Return the ``(log_time, offset, channel id)`` rows of a MessageIndex record body."""
     if len(body) < 6:
         raise ValueError('message index record shorter than its fields')
     (nbytes,) = struct.unpack_from('<I', body, 2)
     if nbytes != len(body) - 6 or nbytes % 16:
         raise ValueError(f'message index holds {len(body) - 6} bytes of entries but declares '
                          f'{nbytes}')
-    return np.frombuffer(body, '<u8', offset=6).reshape(-1, 2)[:, 1]
+    (channel,) = struct.unpack_from('<H', body, 0)
+    entries = np.frombuffer(body, '<u8', offset=6).reshape(-1, 2)
+    return np.column_stack([entries, np.full(len(entries), channel, np.uint64)])
 
 
 def _check_file(f, size, path):
@@ -718,11 +736,16 @@ def _check_data(mm, data_end, path):
             chunk_records(chunk, np.concatenate(offsets) if offsets else None)
         except CorruptChunk as exc:
             raise BagError(f'{path}: corrupt MCAP: chunk {k} (at byte {offset}): {exc}; '
-                           f'`gear-ros recover {path} FIXED.mcap` keeps the other chunks'
+                           f'`gear-ros recover {path} FIXED.mcap` keeps every intact chunk'
                            ) from None
 
     while pos < data_end:
-        opcode, length = _frame(mm, pos, data_end)
+        try:
+            opcode, length = _frame(mm, pos, data_end)
+        except ValueError as exc:
+            if pos + 1 <= data_end and mm[pos] == _OP_CHUNK:
+                raise ValueError(f'chunk {len(chunks)} (at byte {pos}): {exc}') from None
+            raise
         body_at = pos + 9
         if opcode == _OP_CHUNK:
             if pending is not None:
@@ -737,7 +760,11 @@ def _check_data(mm, data_end, path):
         elif opcode == _OP_MESSAGE_INDEX:
             if pending is None:
                 raise ValueError(f'message index at byte {pos} follows no chunk')
-            pending[3].append(_message_index_offsets(mm[body_at:body_at + length]))
+            try:
+                pending[3].append(_message_index_entries(mm[body_at:body_at + length]))
+            except ValueError as exc:
+                raise ValueError(f'message index at byte {pos} of chunk {pending[0]} (at byte '
+                                 f'{pending[1]}): {exc}') from None
             index_offsets.add(pos)
         else:
             if pending is not None:
@@ -1150,20 +1177,32 @@ def _summary_definitions(mm, total):
     return schemas, channels
 
 
-def _next_chunk(mm, start, total):
-    """Return the offset of the first chunk at or after ``start`` that checks out, or None."""
+def _next_chunk(mm, start, total, budget):
+    """
+    Return the offset of the first chunk at or after ``start`` that checks out, or None.
+
+    ``budget`` (a one-item list, bytes) caps the work over all calls: each candidate whose
+    fixed fields agree with its length costs its length; once spent, the scan gives up.
+    """
     pos = start
     while True:
-        pos = mm.find(b'\x06', pos, max(total - 9, pos))
+        pos = mm.find(b'\x06', pos, max(total - 9 - _CHUNK_FIXED, pos))
         if pos < 0:
             return None
         (length,) = struct.unpack_from('<Q', mm, pos + 1)
         if _CHUNK_FIXED <= length <= total - pos - 9:
-            try:
-                chunk_records(_read_chunk(mm[pos + 9:pos + 9 + length]))
-                return pos
-            except CorruptChunk:
-                pass
+            (clen,) = struct.unpack_from('<I', mm, pos + 9 + 28)
+            if clen <= 16 and clen + _CHUNK_FIXED <= length:
+                (dlen,) = struct.unpack_from('<Q', mm, pos + 9 + 32 + clen)
+                if dlen == length - _CHUNK_FIXED - clen:
+                    budget[0] -= length
+                    if budget[0] < 0:
+                        return None
+                    try:
+                        chunk_records(_read_chunk(mm[pos + 9:pos + 9 + length]))
+                        return pos
+                    except CorruptChunk:
+                        pass
         pos += 1
 
 
@@ -1186,6 +1225,7 @@ class _Recovery:
         self.schemas, self.channels = _summary_definitions(mm, total)   # fallbacks
         self.schema_ids, self.channel_ids, self.channel_topic, self.topics = {}, {}, {}, {}
         self.dropped = 0
+        self.scan_budget = [4 * total]       # bytes _next_chunk may examine in all
 
     def add_channel(self, channel):
         if channel.id in self.channel_ids:
@@ -1233,7 +1273,8 @@ class _Recovery:
             try:
                 opcode, length = _frame(mm, pos, total)
             except ValueError as exc:
-                resume = _next_chunk(mm, pos + 1, total) if self.writer else None
+                resume = (_next_chunk(mm, pos + 1, total, self.scan_budget) if self.writer
+                          else None)
                 if resume is None:
                     stopped = f'cut in the record at byte {pos}: {exc}'
                     break

@@ -237,6 +237,20 @@ def test_fields_outside_the_crc_are_checked(run_file, tmp_path):
             bag_io.describe(bad)
 
 
+def test_data_section_crc_is_checked_when_stored(tmp_path):
+    from mcap.writer import Writer
+    path = tmp_path / 'dcrc.mcap'
+    with open(path, 'wb') as f:
+        w = Writer(f, enable_data_crcs=True)
+        w.start(profile='ros2', library='the header is outside every chunk')
+        w.finish()
+    assert bag_io.describe(path).message_count == 0
+    data = path.read_bytes()
+    bad = flipped(path, tmp_path / 'bad.mcap', data.index(b'outside'))
+    with pytest.raises(bag_io.BagError, match='data section CRC mismatch'):
+        bag_io.describe(bad)
+
+
 def test_sizes_beyond_the_file_or_the_cap_are_one_line_errors(tmp_path, monkeypatch, capsys):
     src = write_run(tmp_path / 'z.mcap', n=200, chunks=2, compression='zstd')
     assert bag_io.describe(src).message_count == 402

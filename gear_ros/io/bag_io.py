@@ -514,7 +514,9 @@ def _one_line(exc):
 # data and summary sections, each chunk (compression known, decompressed size capped, CRC when
 # stored, inner records framed exactly and agreeing with its message indexes), the summary CRC
 # and the chunk index offsets. The framing is parsed by hand because it carries the offsets the
-# errors name; record bodies are parsed with mcap's record classes.
+# errors name; record bodies are parsed with mcap's record classes. The chunk fields outside
+# its CRC (time range) and its message indexes are checked against its records; the data
+# section CRC in DataEnd is checked when one is stored (mcap's writers leave it 0 by default).
 
 MAX_CHUNK_BYTES = 1 << 30           # largest decompressed chunk accepted (1 GiB)
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
@@ -771,6 +773,12 @@ def _check_data(mm, data_end, path):
                 close(pending)
                 pending = None
             if opcode == _OP_DATA_END:
+                if length >= 4:
+                    (stored,) = struct.unpack_from('<I', mm, body_at)
+                    crc = zlib.crc32(memoryview(mm)[:pos]) if stored else 0
+                    if crc != stored:
+                        raise ValueError(f'data section CRC mismatch (stored {stored:#010x}, '
+                                         f'computed {crc:#010x})')
                 pos = body_at + length
                 break
         pos = body_at + length

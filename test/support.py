@@ -1,6 +1,37 @@
-"""Small helpers shared by the node and recording tests."""
+"""Small helpers shared by the node, recording and command-line tests."""
+import os
+from pathlib import Path
 import struct
+import sys
 import time
+
+PACKAGE = 'gear_ros'
+# gear_ros's own `ros2` (gear_ros.ros2cli) run by this Python, wherever the install put (or did
+# not put) a `ros2` script: a colcon workspace or a full ROS install has the real one on PATH.
+OUR_ROS2 = [sys.executable, '-c', 'import sys; from gear_ros.ros2cli import main; '
+            'sys.exit(main())']
+
+
+def gear_ros_prefix():
+    """
+    Return the install prefix that holds ``lib/gear_ros/<exe>`` and ``share/gear_ros``.
+
+    The first ``AMENT_PREFIX_PATH`` entry that indexes gear_ros (a sourced colcon install, or
+    the Makefile's venv), else ``sys.prefix`` (a pip install laid out by ament_layout).
+    """
+    candidates = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) + [sys.prefix]
+    for prefix in filter(None, candidates):
+        if (Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+                / PACKAGE).is_file():
+            return Path(prefix)
+    raise RuntimeError(f'gear_ros is not installed in any of {candidates} (run make setup)')
+
+
+def ament_prefix_path(prefix=None):
+    """Return ``AMENT_PREFIX_PATH`` with gear_ros's prefix first, the rest kept (ROS packages)."""
+    prefix = str(prefix or gear_ros_prefix())
+    rest = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    return os.pathsep.join([prefix] + [p for p in rest if p != prefix])
 
 
 def wait_until(cond, timeout=60.0, poll=0.01):

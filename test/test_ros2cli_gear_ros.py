@@ -1,9 +1,10 @@
 """
 The pip-only ``ros2`` command against gear_ros's own nodes (issue 5), end to end.
 
-Every verb runs as a subprocess (``<venv>/bin/ros2 ...``) from the repository root with
-``rosenv.ros_env`` (localhost discovery, a private ``ROS_DOMAIN_ID``) and
-``AMENT_PREFIX_PATH`` = the venv, so ``ros2 run`` takes the installed ``lib/gear_ros/<exe>``.
+Every verb runs as a subprocess (gear_ros's ``ros2``, ``support.OUR_ROS2``) from the repository
+root with ``rosenv.ros_env`` (localhost discovery, a private ``ROS_DOMAIN_ID``) and gear_ros's
+install prefix first on ``AMENT_PREFIX_PATH`` (the venv, or a sourced colcon install), so
+``ros2 run`` takes the installed ``<prefix>/lib/gear_ros/<exe>``.
 Two graphs: a controller of scenario ``none`` (``dt = 0.05``) for the parameter verbs, joined
 by a lockstep plant for the gain change (deterministic: the loop equals the offline
 ``sampled`` solution), and a realtime loop of scenario ``baseline`` at 200 steps per second
@@ -18,7 +19,6 @@ import queue
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -30,10 +30,10 @@ from gear_ros.nodes import conversions
 from gear_ros.nodes.qos import GEAR_QOS
 from gear_ros.rosenv import ros_env
 import pytest
+from support import ament_prefix_path, gear_ros_prefix, OUR_ROS2
 import yaml
 
 pytestmark = pytest.mark.ros
-ROS2 = str(Path(sys.prefix) / 'bin' / 'ros2')
 REPO = Path(__file__).resolve().parents[1]
 DT = 0.05
 RATE_HZ = 200.0
@@ -60,12 +60,12 @@ class Graph:
 
     def __init__(self, domain_id, log_dir):
         self.env = ros_env(domain_id=domain_id)
-        self.env['AMENT_PREFIX_PATH'] = sys.prefix
+        self.env['AMENT_PREFIX_PATH'] = ament_prefix_path()
         self.log_dir = log_dir
         self.started = []
 
     def ros2(self, *argv, timeout=60):
-        return subprocess.run([ROS2, *argv], capture_output=True, text=True, env=self.env,
+        return subprocess.run([*OUR_ROS2, *argv], capture_output=True, text=True, env=self.env,
                               cwd=REPO, timeout=timeout, stdin=subprocess.DEVNULL)
 
     def ros2_until(self, wanted, *argv, tries=5):
@@ -80,7 +80,7 @@ class Graph:
         """Start ``ros2 argv`` in its own session; output to ``<name>.log`` (or a pipe)."""
         log_path = self.log_dir / f'{name}.log'
         out = subprocess.PIPE if pipe else open(log_path, 'w')
-        process = subprocess.Popen([ROS2, *argv], stdout=out, stderr=subprocess.STDOUT,
+        process = subprocess.Popen([*OUR_ROS2, *argv], stdout=out, stderr=subprocess.STDOUT,
                                    text=True, env=self.env, cwd=REPO, stdin=subprocess.DEVNULL,
                                    start_new_session=True)
         if not pipe:
@@ -187,10 +187,10 @@ def wait_for_param(graph, node, name, expected, process, timeout=60.0):
 
 
 def assert_runs_installed_executable(process, exe):
-    """``ros2 run`` exec'ed ``<venv>/lib/gear_ros/<exe>`` in the same PID."""
+    """``ros2 run`` exec'ed ``<prefix>/lib/gear_ros/<exe>`` in the same PID."""
     assert process.poll() is None, Graph.log(process)
     cmdline = Path(f'/proc/{process.pid}/cmdline').read_bytes().split(b'\0')
-    assert str(Path(sys.prefix) / 'lib' / 'gear_ros' / exe).encode() in cmdline, cmdline
+    assert str(gear_ros_prefix() / 'lib' / 'gear_ros' / exe).encode() in cmdline, cmdline
 
 
 # --- parameters: a controller of scenario `none`, then a lockstep plant ------------------------

@@ -6,7 +6,6 @@ Expected strings are ros2cli Jazzy's (ros2param, ros2topic, ros2run, ros2pkg) an
 """
 import argparse
 import os
-from pathlib import Path
 import subprocess
 import sys
 import textwrap
@@ -14,15 +13,17 @@ import textwrap
 from gear_ros.ros2cli import bag, msgconv, param, topic
 from gear_ros.rosenv import ros_env
 import pytest
+from support import ament_prefix_path, gear_ros_prefix, OUR_ROS2
 import yaml
-
-ROS2 = str(Path(sys.prefix) / 'bin' / 'ros2')
 
 
 def ros2(*argv, env=None, timeout=60):
-    """Run the ros2 command; return the CompletedProcess (text)."""
-    return subprocess.run([ROS2, *argv], capture_output=True, text=True, timeout=timeout,
-                          env=env or ros_env(domain_id=0), stdin=subprocess.DEVNULL)
+    """Run gear_ros's ros2 command; return the CompletedProcess (text)."""
+    if env is None:
+        env = ros_env(domain_id=0)
+        env['AMENT_PREFIX_PATH'] = ament_prefix_path()
+    return subprocess.run([*OUR_ROS2, *argv], capture_output=True, text=True, timeout=timeout,
+                          env=env, stdin=subprocess.DEVNULL)
 
 
 # --- parameter values ------------------------------------------------------------------------
@@ -376,7 +377,7 @@ def test_pkg_executables_lists_the_gear_ros_nodes():
         assert f'gear_ros {exe}' in lines
     assert lines == sorted(lines)
     full = ros2('pkg', 'executables', '--full-path', 'gear_ros').stdout.split()
-    assert str(Path(sys.prefix) / 'lib' / 'gear_ros' / 'plant') in full
+    assert str(gear_ros_prefix() / 'lib' / 'gear_ros' / 'plant') in full
 
 
 def test_command_without_verb_prints_help():

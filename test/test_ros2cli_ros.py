@@ -18,10 +18,10 @@ import time
 
 from gear_ros.rosenv import ros_env
 import pytest
+from support import OUR_ROS2
 import yaml
 
 pytestmark = pytest.mark.ros
-ROS2 = str(Path(sys.prefix) / 'bin' / 'ros2')
 NODE = '/gear_test'
 PACKAGE = 'gear_ros_test'
 LIST_SPIN = '2'      # list verbs answer after --spin-time; discovery here can take ~3 s
@@ -92,7 +92,7 @@ class Graph:
         self.first_get = None
 
     def ros2(self, *argv, timeout=60):
-        return subprocess.run([ROS2, *argv], capture_output=True, text=True, env=self.env,
+        return subprocess.run([*OUR_ROS2, *argv], capture_output=True, text=True, env=self.env,
                               timeout=timeout, stdin=subprocess.DEVNULL)
 
     def ros2_until(self, wanted, *argv, tries=5):
@@ -104,7 +104,7 @@ class Graph:
         return result
 
     def popen(self, *argv):
-        return subprocess.Popen([ROS2, *argv], stdout=subprocess.PIPE,
+        return subprocess.Popen([*OUR_ROS2, *argv], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, env=self.env,
                                 stdin=subprocess.DEVNULL)
 
@@ -124,7 +124,7 @@ def graph(tmp_path_factory):
         env = ros_env(domain_id=domain_id)
         env['AMENT_PREFIX_PATH'] = str(prefix)
         log = open(prefix / 'node.log', 'w')
-        process = subprocess.Popen([ROS2, 'run', PACKAGE, 'param_node'], env=env,
+        process = subprocess.Popen([*OUR_ROS2, 'run', PACKAGE, 'param_node'], env=env,
                                    stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL)
         g = Graph(env, process, script)

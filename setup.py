@@ -7,13 +7,10 @@ from setuptools import find_packages, setup
 package_name = 'gear_ros'
 
 # Executables for `ros2 run gear_ros <exe>`; gear_ros.ament_layout mirrors them for pip installs.
-NODE_EXECUTABLES = {
-    'plant': 'gear_ros.nodes.plant:main',
-    'controller': 'gear_ros.nodes.controller:main',
-    'recorder': 'gear_ros.nodes.recorder:main',
-    'replayer': 'gear_ros.nodes.replayer:main',
-    'rerun_bridge': 'gear_ros.nodes.rerun_bridge:main',
-}
+# Each enters through gear_ros.nodes.runtime.entry_point: stop signals are held from the
+# process's first line to its end (clean exit code 0 for a Ctrl-C at any time).
+NODE_EXECUTABLES = {exe: f'gear_ros.nodes.runtime:{exe}'
+                    for exe in ('plant', 'controller', 'recorder', 'replayer', 'rerun_bridge')}
 
 setup(
     name=package_name,

@@ -12,8 +12,21 @@ Signals: SIGINT, SIGTERM and SIGHUP only *request* the stop (:class:`StopSignals
 handlers stay installed until the shutdown is complete, so the second SIGINT that a terminal
 Ctrl-C under ``ros2 launch`` delivers (the terminal's and launch's own) cannot interrupt
 ``destroy_node()`` half way, and the process still exits with code 0.
+
+The executables (``lib/gear_ros/<exe>``, setup.py's console scripts) enter through
+:func:`entry_point`, which holds the same handlers for the whole life of the process: from its
+first line, before the node module and its heavy imports (rclpy, numba, rerun) load, until the
+interpreter has exited. A stop signal while a node is still starting (under ``ros2 launch``
+the slowest start takes seconds) ends it with code 0: at once during the imports, else right
+after the node is made. One that comes after the shutdown (a second Ctrl-C) is ignored, so it
+cannot kill the process (exit code -2) while the interpreter finalizes, when Python has reset
+its own handlers. Only a signal in the interpreter's own start (``site``, before any gear_ros
+code runs) can still end a node with a ``KeyboardInterrupt``. Checked with the real
+``ros2 launch`` (launch 3.4.3): process-group SIGINT once, twice 0.3 s apart, and during the
+start-up.
 """
 import gc
+import importlib
 import os
 import signal
 import sys
@@ -22,6 +35,7 @@ from gear_ros import rosenv
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SPIN_TIMEOUT_S = 0.1       # longest wait of one spin: how soon a stop request is seen
+_process_stop = None       # the StopSignals that entry_point() holds for the process, if any
 
 
 class StopSignals:
@@ -45,6 +59,8 @@ class StopSignals:
 
     def __enter__(self):
         self._previous = {s: signal.signal(s, self._on_signal) for s in self.signals}
+        if _process_stop is not None and _process_stop is not self:
+            self.received.extend(_process_stop.received)   # came while the node was starting
         return self
 
     def __exit__(self, *exc):
@@ -151,3 +167,51 @@ def run(make_node, args=None, name='node', executor_kind=None, done=None, on_exi
 def run_node(node_cls, args=None, name='node'):
     """Run ``node_cls(context=...)`` with :func:`run` (the entry point of plant and controller)."""
     return run(lambda context: node_cls(context=context), args, name)
+
+
+class _ProcessStop(StopSignals):
+    """The process's StopSignals: while the node module still imports, a stop exits (code 0)."""
+
+    importing = True
+
+    def _on_signal(self, signum, frame):
+        super()._on_signal(signum, frame)
+        if self.importing:           # seconds of rclpy, numba and rerun imports: nothing runs yet
+            raise SystemExit(0)
+
+
+def entry_point(target):
+    """
+    Return the console-script function of ``'module:function'`` (a node's ``main``).
+
+    It enters :class:`StopSignals` for the process before it imports ``module`` and never
+    leaves it; once ``function`` has returned, the stop signals are ignored for the rest of
+    the exit. A stop signal during the imports exits with code 0 at once (``SystemExit`` from
+    the handler); one during the rest of the start-up is handed to :func:`run`, which then
+    stops right after the node is made.
+    """
+    def main():
+        global _process_stop
+        if _process_stop is None:
+            _process_stop = _ProcessStop().__enter__()
+        try:
+            module, function = target.split(':')
+            function = getattr(importlib.import_module(module), function)
+            _process_stop.importing = False
+            return 0 if _process_stop else function()
+        finally:
+            # Python resets its own handlers to SIG_DFL while the interpreter finalizes (long
+            # with numba and rerun loaded): a late SIGINT would then kill the process (-2).
+            # Ignored signals stay ignored; nothing is left to stop.
+            for signum in _process_stop.signals:
+                signal.signal(signum, signal.SIG_IGN)
+    main.__doc__ = f'Run {target} with the stop signals held for the whole process.'
+    return main
+
+
+# The executables of setup.py (``ros2 run gear_ros <exe>``).
+plant = entry_point('gear_ros.nodes.plant:main')
+controller = entry_point('gear_ros.nodes.controller:main')
+recorder = entry_point('gear_ros.nodes.recorder:main')
+replayer = entry_point('gear_ros.nodes.replayer:main')
+rerun_bridge = entry_point('gear_ros.nodes.rerun_bridge:main')

@@ -19,6 +19,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # colcon: <prefix>/bin is on PATH after sourcing, lib/gear_ros is not (scripts/gear-ros).
+        ('bin', ['scripts/gear-ros']),
         (os.path.join('share', package_name, 'launch'), glob.glob('launch/*_launch.py')),
         (os.path.join('share', package_name, 'config'), glob.glob('config/*.yaml')),
     ],

@@ -8,7 +8,8 @@ adds the MCAP recorder (``record_file``), ``rerun:=true`` the Rerun bridge (``re
 ``loop_cpus`` pins plant and controller (``GEAR_ROS_CPUS``; default: one CPU, the last, as
 ``gear-ros bringup`` does in realtime mode; ``''`` leaves them free). A value outside the
 choices stops the launch before anything starts; a value a node rejects (``rate_hz:=0``)
-ends that node, and any node that exits ends the whole launch.
+ends that node. Any node that exits ends the whole launch (the others get SIGINT), and
+``ros2 launch`` then exits with 1 if that node failed (exit code other than 0).
 
 DDS discovery stays on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
 environment already says otherwise. Needs a full ROS 2 install (launch and launch_ros are not
@@ -53,7 +54,12 @@ def generate_launch_description():
     loop_env = {'GEAR_ROS_CPUS': LaunchConfiguration('loop_cpus')}
 
     def stop_launch(node):
-        return [Shutdown(reason=f'{node} exited')]
+        """Return the on_exit of ``node``: end the launch; a failed node makes it exit 1."""
+        def on_exit(event, context):
+            if event.returncode != 0:
+                raise RuntimeError(f'{node} exited with code {event.returncode}')
+            return [Shutdown(reason=f'{node} exited')]
+        return on_exit
 
     return LaunchDescription([
         SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', EnvironmentVariable(

@@ -11,10 +11,12 @@ the upstream tools built beside the wheels, it runs. Two kinds of check:
   would get them (``rate_hz:=500`` arrives as the double 500.0);
 * run for real in a ``LaunchService`` (what ``ros2 launch`` runs) in its own session: a
   process-group SIGINT, which a terminal's Ctrl-C sends and launch forwards a second time,
-  ends every node with exit code 0; a node that exits (a refused ``rate_hz``) ends the launch.
+  ends every node with exit code 0; a node that fails (a refused ``rate_hz``) ends the launch,
+  which exits with 1.
 """
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -201,9 +203,14 @@ def test_ctrl_c_ends_every_node_with_exit_code_0(domain_id, tmp_path):
     assert (tmp_path / 'run.mcap').stat().st_size > 0
 
 
-def test_a_node_that_exits_ends_the_launch(domain_id, tmp_path):
+@pytest.mark.parametrize('node, argv', [
+    ('plant', ['rate_hz:=0.5']),                                   # below the plant's range
+    ('recorder', ['record:=true', 'record_file:=exists.mcap']),    # refuses to overwrite
+])
+def test_a_node_that_fails_ends_the_launch_with_exit_code_1(domain_id, tmp_path, node, argv):
+    (tmp_path / 'exists.mcap').write_bytes(b'')
     log_path = tmp_path / 'launch.log'
-    process = start_launch(domain_id, log_path, 'rate_hz:=0.5')     # below the plant's range
+    process = start_launch(domain_id, log_path, *argv)
     try:
         ended = process.wait(timeout=240)
     except subprocess.TimeoutExpired:
@@ -212,6 +219,7 @@ def test_a_node_that_exits_ends_the_launch(domain_id, tmp_path):
         if process.poll() is None:
             stop_group(process)
     log = log_path.read_text()
-    assert ended is not None, log                 # ended by itself, no signal sent
-    assert 'rate_hz' in log and '[plant-' in log and '[controller-' in log, log
+    assert ended == 1, log                        # ended by itself, no signal sent
+    assert f'{node} exited with code 2' in log, log
+    assert re.search(r'\[controller-\d\]: process has finished cleanly', log), log
     assert 'Traceback' not in log, log

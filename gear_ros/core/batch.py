@@ -119,7 +119,7 @@ def _lookups(Q, M, bx, bv, ba, i, cnt, mask, n):
 
 @njit(cache=True, inline='always')
 def _needs_split(blo, bhi, bmid, t, h):
-    """True when the step from ``t`` holds a breakpoint strictly inside (``dde._rk4``'s test)."""
+    """Tell whether the step from ``t`` holds a breakpoint strictly inside (as ``dde._rk4``)."""
     if not (bhi > t and blo < t + h):
         return False
     s0 = 0.0
@@ -132,7 +132,7 @@ def _needs_split(blo, bhi, bmid, t, h):
 
 @njit(cache=True)
 def _split_step(P, bx, bv, ba, cnt, k, x, v):
-    """The split branch of ``dde._rk4`` for one member (x'' of the step start already set)."""
+    """Take the split branch of ``dde._rk4`` for one member (x'' at the step start set)."""
     h = P[DT]
     t = k * h
     meta = np.array([cnt], dtype=np.int64)
@@ -485,6 +485,8 @@ def batch_steady(cases, batch_size=256, **settings):
         Each starts from its static equilibrium, as in :func:`gear_ros.core.steady_batch`.
         Cases are grouped by forcing frequency and ``dt``; each group runs in batches of at
         most ``batch_size`` members.
+    batch_size : int
+        Most members advanced together by one kernel call.
     **settings
         ``min_periods``, ``max_periods``, ``tol``, ``settle`` (defaults: ``sweep.DEFAULTS``).
 

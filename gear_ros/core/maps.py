@@ -109,9 +109,9 @@ class MapSpec:
             raise ValueError(f'a map has 1 to {MAX_AXES} axes, got {len(names)}')
         if len(set(names)) != len(names):
             raise ValueError(f'axes must be distinct, got {", ".join(names)}')
+        fixed = ('dt', 'enabled', 'max_delay_T')
         for name in names:
-            if name not in _PLANT_FIELDS | _CTRL_FIELDS or name in ('dt', 'enabled',
-                                                                     'max_delay_T'):
+            if name not in _PLANT_FIELDS | _CTRL_FIELDS or name in fixed:
                 raise ValueError(f'cannot vary {name!r} (choose plant or controller '
                                  'parameters other than dt, enabled, max_delay_T)')
         if self.direction not in ('up', 'down'):
@@ -261,8 +261,9 @@ def compute_task(spec, task):
     out['response_class'] = np.where(out['diverged'], 2, np.where(out['converged'], 0, 1))
     # Rows are the non-sigma points in C order, columns sigma: back to the task's grid order.
     order = other + ([s_ax] if s_ax is not None else [])
-    inner = tuple(sub_shape[i] for i in other) + ((sub_shape[s_ax],) if s_ax is not None
-                                                 else ())
+    inner = tuple(sub_shape[i] for i in other)
+    if s_ax is not None:
+        inner += (sub_shape[s_ax],)
     result = {}
     for name in QUANTITIES:
         arr = np.asarray(out[name]).reshape(inner if s_ax is not None else inner + (1,))
@@ -417,12 +418,15 @@ def run_map(spec, path, scheduler=None, workers=None, on_task=None, client=None)
     Parameters
     ----------
     spec : MapSpec
+        The map.
     path : str or pathlib.Path
         Zarr store (a directory); an existing one must hold the same spec.
     scheduler : str or None
-        None: local processes (``workers``, default every core; 1 = this process).
+        None: local processes (``workers``).
         ``'local:N'``: a Dask LocalCluster of N single-threaded worker processes on
         127.0.0.1. ``'tcp://HOST:PORT'``: an existing Dask scheduler.
+    workers : int or None
+        Local worker processes (default: every core; 1 = in this process).
     on_task : callable or None
         Called as ``on_task(task, n_done, n_total)`` after each task is stored (the
         progress bar; raising KeyboardInterrupt there stops the map, stored tasks kept).

@@ -1,4 +1,4 @@
-"""Maps on a Dask LocalCluster: equal to the local run bit for bit, a killed worker loses nothing."""
+"""Maps on a Dask LocalCluster: the local result bit for bit; a killed worker loses nothing."""
 import os
 import signal
 

@@ -193,6 +193,9 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
     vde = np.empty(B)
     xn = np.empty(B)
     vn = np.empty(B)
+    a1v = np.empty(B)
+    xma = np.empty(B)
+    vma = np.empty(B)
     okv = np.empty(B, dtype=np.bool_)
     c1a = np.empty(B)
     c2a = np.empty(B)
@@ -209,7 +212,6 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
     n_act = B
     k = 0.0
     phi0 = Q[Q_PHI, 0]
-    c1s = math.cos(omega * (k * h) + phi0)
     for i in range(B):
         c1a[i] = math.cos(omega * (k * h) + Q[Q_PHI, i])
     p = 0
@@ -223,21 +225,46 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
         t_end = (p + 1) * period
         while k * h < t_end - 1e-12:
             t = k * h
-            c2s = math.cos(omega * (t + 0.5 * h) + phi0)
-            arg = omega * ((k + 1.0) * h) + phi0
-            c4s = math.cos(arg)
-            s4s = math.sin(arg)
-            if not shared:
+            # Forcing phase at the stages: once for the batch when it shares phi.
+            if shared:
+                c2s = math.cos(omega * (t + 0.5 * h) + phi0)
+                arg = omega * ((k + 1.0) * h) + phi0
+                c4s = math.cos(arg)
+                s4s = math.sin(arg)
+                for i in range(n_act):
+                    c2a[i] = c2s
+                    c4a[i] = c4s
+                    s4a[i] = s4s
+            else:
                 for i in range(n_act):
                     ph = Q[Q_PHI, i]
                     c2a[i] = math.cos(omega * (t + 0.5 * h) + ph)
                     arg = omega * ((k + 1.0) * h) + ph
                     c4a[i] = math.cos(arg)
                     s4a[i] = math.sin(arg)
+            # Stage 1 (contiguous arrays only: vectorised).
             for i in range(n_act):
-                c1 = c1s if shared else c1a[i]
-                c2 = c2s if shared else c2a[i]
-                c4 = c4s if shared else c4a[i]
+                x = xs[i]
+                v = vs[i]
+                c1 = c1a[i]
+                u1 = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
+                         x if Q[Q_TAUD, i] == 0.0 else xde[i],
+                         v if Q[Q_TAUV, i] == 0.0 else vde[i])
+                a1v[i] = (-Q[Q_ETA, i] * v - (1.0 + Q[Q_KF, i] * c1)
+                          * (Q[Q_D1, i] * x + Q[Q_D2, i] * x * x * x)
+                          + Q[Q_F0, i] + Q[Q_F, i] * c1 + u1)
+            # x'' of the newest sample, then the delay-line lookups (gathers: scalar loop).
+            for i in range(n_act):
+                c = cnt[i]
+                ba[i, (c - 1) & mask] = a1v[i]
+                xm, vm = _lookups(Q, M, bx, bv, ba, i, c, mask, 0)
+                xe, ve = _lookups(Q, M, bx, bv, ba, i, c, mask, 1)
+                xma[i] = xm
+                vma[i] = vm
+                xde[i] = xe
+                vde[i] = ve
+            # Stages 2 to 4 and the new state (contiguous arrays only: vectorised).
+            for i in range(n_act):
                 eta = Q[Q_ETA, i]
                 d1 = Q[Q_D1, i]
                 d2 = Q[Q_D2, i]
@@ -250,15 +277,15 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                 en = Q[Q_EN, i]
                 zd = Q[Q_TAUD, i] == 0.0
                 zv = Q[Q_TAUV, i] == 0.0
+                c2 = c2a[i]
+                c4 = c4a[i]
                 x = xs[i]
                 v = vs[i]
-                c = cnt[i]
-                u1 = _fb(en, g1, g2, umax, x if zd else xde[i], v if zv else vde[i])
-                a1 = -eta * v - (1.0 + kf * c1) * (d1 * x + d2 * x * x * x) + f0 + f * c1 + u1
+                a1 = a1v[i]
+                xm = xma[i]
+                vm = vma[i]
                 x2 = x + 0.5 * h * v
                 v2 = v + 0.5 * h * a1
-                ba[i, (c - 1) & mask] = a1
-                xm, vm = _lookups(Q, M, bx, bv, ba, i, c, mask, 0)
                 u2 = _fb(en, g1, g2, umax, x2 if zd else xm, v2 if zv else vm)
                 a2 = -eta * v2 - (1.0 + kf * c2) * (d1 * x2 + d2 * x2 * x2 * x2) + f0 + f * c2 + u2
                 x3 = x + 0.5 * h * v2
@@ -267,15 +294,10 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                 a3 = -eta * v3 - (1.0 + kf * c2) * (d1 * x3 + d2 * x3 * x3 * x3) + f0 + f * c2 + u3
                 x4 = x + h * v3
                 v4 = v + h * a3
-                xe, ve = _lookups(Q, M, bx, bv, ba, i, c, mask, 1)
-                u4 = _fb(en, g1, g2, umax, x4 if zd else xe, v4 if zv else ve)
+                u4 = _fb(en, g1, g2, umax, x4 if zd else xde[i], v4 if zv else vde[i])
                 a4 = -eta * v4 - (1.0 + kf * c4) * (d1 * x4 + d2 * x4 * x4 * x4) + f0 + f * c4 + u4
-                xnew = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-                vnew = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-                xn[i] = xnew
-                vn[i] = vnew
-                xde[i] = xe
-                vde[i] = ve
+                xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             if split_any_hi > t:
                 for i in range(n_act):
                     if _needs_split(Q[Q_BLO, i], Q[Q_BHI, i], P_rows[i, BMID], t, h):
@@ -284,39 +306,37 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                                                  vs[i])
                         xn[i] = xnew
                         vn[i] = vnew
-                        xd, vd = _lookups(Q, M, bx, bv, ba, i, cnt[i], mask, 1)
-                        xde[i] = xd
-                        vde[i] = vd
+            # Accept the step (contiguous: vectorised), then push the samples (scatter).
             for i in range(n_act):
                 xnew = xn[i]
                 vnew = vn[i]
                 ok = math.isfinite(xnew) and math.isfinite(vnew) and abs(xnew) <= Q[Q_XLIM, i]
                 okv[i] = ok
-                c4 = c4s if shared else c4a[i]
-                s4 = s4s if shared else s4a[i]
-                if ok:
+                c4 = c4a[i]
+                s4 = s4a[i]
+                w = 1.0 if ok else 0.0
+                xs[i] = xnew if ok else xs[i]
+                vs[i] = vnew if ok else vs[i]
+                hi[slot, i] = xnew if (ok and xnew > hi[slot, i]) else hi[slot, i]
+                lo[slot, i] = xnew if (ok and xnew < lo[slot, i]) else lo[slot, i]
+                xw = xnew if ok else 0.0
+                sums[slot, 0, i] += w
+                sums[slot, 1, i] += w * c4
+                sums[slot, 2, i] += w * s4
+                sums[slot, 3, i] += w * (c4 * c4)
+                sums[slot, 4, i] += w * (s4 * s4)
+                sums[slot, 5, i] += w * (c4 * s4)
+                sums[slot, 6, i] += xw
+                sums[slot, 7, i] += xw * c4
+                sums[slot, 8, i] += xw * s4
+                c1a[i] = c4
+            for i in range(n_act):
+                if okv[i]:
                     slot_new = cnt[i] & mask
-                    bx[i, slot_new] = xnew
-                    bv[i, slot_new] = vnew
+                    bx[i, slot_new] = xn[i]
+                    bv[i, slot_new] = vn[i]
                     cnt[i] += 1
-                    xs[i] = xnew
-                    vs[i] = vnew
-                    hi[slot, i] = max(hi[slot, i], xnew)
-                    lo[slot, i] = min(lo[slot, i], xnew)
-                    sums[slot, 0, i] += 1.0
-                    sums[slot, 1, i] += c4
-                    sums[slot, 2, i] += s4
-                    sums[slot, 3, i] += c4 * c4
-                    sums[slot, 4, i] += s4 * s4
-                    sums[slot, 5, i] += c4 * s4
-                    sums[slot, 6, i] += xnew
-                    sums[slot, 7, i] += xnew * c4
-                    sums[slot, 8, i] += xnew * s4
             k += 1.0
-            c1s = c4s
-            if not shared:
-                for i in range(n_act):
-                    c1a[i] = c4a[i]
             # Diverged members leave the batch at once (the single-run kernel returns there).
             i = 0
             while i < n_act:
@@ -475,7 +495,7 @@ def _cap(cases):
     return max(capacity_for(c.max_delay_T * p.period, p.dt) for p, c in cases)
 
 
-def batch_steady(cases, batch_size=256, **settings):
+def batch_steady(cases, batch_size=32, **settings):
     """
     Steady state of many ``(plant, ctrl)`` pairs with the batch kernel (continuous control).
 
@@ -516,7 +536,7 @@ def batch_steady(cases, batch_size=256, **settings):
     return _result(out)
 
 
-def batch_sweep(cases, sigma, direction='up', batch_size=256, **settings):
+def batch_sweep(cases, sigma, direction='up', batch_size=32, **settings):
     """
     Continuation sweeps along the detuning for many ``(plant, ctrl)`` pairs at once.
 

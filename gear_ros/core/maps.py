@@ -361,7 +361,11 @@ def _iter_local(spec, tasks, workers):
     from concurrent.futures import as_completed, ProcessPoolExecutor
     import multiprocessing
     text = spec.to_json()
-    ctx = multiprocessing.get_context('spawn')
+    # fork: the children start with the compiled kernel in memory (spawn would re-import and
+    # reload the numba cache in each, seconds on a loaded machine). The kernel is serial, so
+    # no numba thread pool is forked; where fork is missing, spawn + warm-up.
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context('fork' if 'fork' in methods else 'spawn')
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_local_init) as pool:
         futures = [pool.submit(_run_task, text, task) for task in tasks]

@@ -1,0 +1,156 @@
+"""
+Benchmark parameter maps: the batch kernel, local workers, Dask, a 101 x 101 map.
+
+1. Kernel: the same cases (g1 x tau_d, fixed number of periods so the work is equal) through
+   ``steady_batch`` on one numba thread (the single-trajectory kernel) and ``batch_steady``
+   (the batch kernel) at several batch sizes: CPU ns per RK4 step per trajectory, ratio.
+2. Local workers: one fixed-work map on 1 and 2 local processes (wall time, ratio).
+3. Dask: the same map on a LocalCluster of 2 workers vs 2 local processes (wall time, ratio).
+4. ``--full``: the 101 x 101 steady-amplitude map (g1 x tau_d_T at sigma = 0, default
+   settings) on every core.
+
+Each comparison runs side by side in this one process; the machine is shared, so the load
+average is printed with every table and ratios matter more than absolute times. Targets
+(issue 15): batch >= 4x single per core, 2 workers >= 1.8x one, Dask within 10 % of local
+processes on a map of 30 s or more, the 101 x 101 map <= 60 s on 2 cores.
+"""
+import argparse
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+import time
+
+from gear_ros.core import load_scenario, steady_batch, with_updates
+from gear_ros.core import maps
+from gear_ros.core.batch import batch_steady
+import numba
+import numpy as np
+
+
+def _load():
+    return '/'.join(f'{v:.2f}' for v in os.getloadavg())
+
+
+def _table(title, header, rows):
+    print(f'\n{title}   (load average 1/5/15 min: {_load()}, {os.cpu_count()} cores)')
+    cols = [header] + rows
+    widths = [max(len(str(r[i])) for r in cols) for i in range(len(header))]
+    for k, r in enumerate(cols):
+        print('  '.join(str(c).rjust(w) if i else str(c).ljust(w)
+                        for i, (c, w) in enumerate(zip(r, widths))))
+        if k == 0:
+            print('  '.join('-' * w for w in widths))
+    sys.stdout.flush()
+
+
+def kernel(repeats, n_cases, periods):
+    """Table 1: single-trajectory vs batch kernel, CPU time per step, on one thread."""
+    numba.set_num_threads(1)
+    plant, ctrl = load_scenario('baseline')
+    side = int(np.ceil(np.sqrt(n_cases)))
+    cases = [(plant, with_updates(ctrl, g1=a, tau_d_T=b))
+             for a in np.linspace(-0.3, 0.3, side) for b in np.linspace(0.02, 1.0, side)]
+    cases = cases[:n_cases]
+    opts = {'min_periods': periods, 'max_periods': periods}
+    steady_batch(cases[:2], **opts)
+    batch_steady(cases[:2], **opts)
+    steps = len(cases) * periods * round(plant.forcing_period / plant.dt)
+    runs = [('single-trajectory kernel (steady_batch, 1 thread)',
+             lambda: steady_batch(cases, **opts))]
+    runs += [(f'batch kernel, batch of {bs}',
+              (lambda bs=bs: batch_steady(cases, batch_size=bs, **opts))) for bs in (8, 16, 32, 64)]
+    best = {}
+    for _ in range(repeats):                      # interleaved: the load hits all alike
+        for name, fn in runs:
+            t0 = time.process_time()
+            fn()
+            best[name] = min(best.get(name, np.inf), time.process_time() - t0)
+    ref = best[runs[0][0]]
+    rows = [[name, f'{best[name] / steps * 1e9:.1f}', f'{ref / best[name]:.2f}x']
+            for name, _ in runs]
+    _table(f'1. kernel: {len(cases)} trajectories x {periods} periods ({steps:.3g} steps), '
+           f'best of {repeats}, CPU time', ['kernel', 'ns/step', 'vs single'], rows)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+def _map_spec(side, periods):
+    plant, ctrl = load_scenario('baseline')
+    return maps.MapSpec.build(plant, ctrl, [('g1', np.linspace(-0.3, 0.3, side)),
+                                            ('tau_d_T', np.linspace(0.02, 1.0, side))],
+                              task_points=side, min_periods=periods, max_periods=periods)
+
+
+def _timed_map(spec, **kw):
+    tmp = tempfile.mkdtemp(prefix='bench_maps_')
+    try:
+        t0 = time.perf_counter()
+        store = maps.run_map(spec, Path(tmp) / 'm.zarr', **kw)
+        wall = time.perf_counter() - t0
+        return wall, store.read()
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def workers(side, periods):
+    """Tables 2 and 3: 1 vs 2 local processes, then Dask local:2 vs 2 local processes."""
+    spec = _map_spec(side, periods)
+    maps.warm_up()
+    one, r1 = _timed_map(spec, workers=1)
+    two, r2 = _timed_map(spec, workers=2)
+    dask, r3 = _timed_map(spec, scheduler='local:2')
+    from distributed import Client
+    cluster = maps.local_cluster(2)
+    with Client(cluster) as client:
+        client.register_plugin(maps._dask_plugin())         # warm before the clock starts
+        warm, r4 = _timed_map(spec, client=client)
+    cluster.close()
+    same = all(np.array_equal(r1[k], r[k], equal_nan=True) for r in (r2, r3, r4)
+               for k in maps.QUANTITIES)
+    n_tasks = len(spec.tasks())
+    _table(f'2. local workers: {side} x {side} map, {periods} periods per point, {n_tasks} tasks'
+           f' (results identical: {same})', ['run', 'wall s', 'speed-up'],
+           [['1 process (in this one)', f'{one:.1f}', '1.00x'],
+            ['2 worker processes', f'{two:.1f}', f'{one / two:.2f}x']])
+    _table('3. Dask LocalCluster (2 workers, 1 thread each) vs 2 local processes',
+           ['run', 'wall s', 'vs local'],
+           [['2 local processes (fork, start-up included)', f'{two:.1f}', '1.00'],
+            ['Dask --scheduler local:2 (cluster start-up included)', f'{dask:.1f}',
+             f'{dask / two:.2f}'],
+            ['Dask, cluster already running (as tcp://)', f'{warm:.1f}', f'{warm / two:.2f}']])
+
+
+def full_map():
+    """Table 4: the 101 x 101 map at sigma = 0, default steady-state settings, every core."""
+    plant, ctrl = load_scenario('baseline')
+    spec = maps.MapSpec.build(plant, ctrl, [('g1', np.linspace(-0.4, 0.4, 101)),
+                                            ('tau_d_T', np.linspace(0.0, 1.0, 101))])
+    maps.warm_up()
+    wall, res = _timed_map(spec)
+    cls = res['response_class']
+    _table('4. 101 x 101 map (g1 x tau_d_T, sigma = 0, default settings), every core',
+           ['map', 'wall s', 'periodic', 'not settled', 'diverged', 'mean periods'],
+           [['101 x 101', f'{wall:.1f}', int((cls == 0).sum()), int((cls == 1).sum()),
+             int((cls == 2).sum()), f'{res["periods"].mean():.0f}']])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--cases', type=int, default=128, help='trajectories in table 1')
+    parser.add_argument('--periods', type=int, default=10, help='periods per trajectory (1)')
+    parser.add_argument('--side', type=int, default=24, help='map side in tables 2 and 3')
+    parser.add_argument('--map-periods', type=int, default=60,
+                        help='periods per point in tables 2 and 3')
+    parser.add_argument('--full', action='store_true', help='also the 101 x 101 map (4)')
+    args = parser.parse_args(argv)
+    kernel(args.repeats, args.cases, args.periods)
+    workers(args.side, args.map_periods)
+    if args.full:
+        full_map()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

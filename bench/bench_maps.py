@@ -60,7 +60,8 @@ def kernel(repeats, n_cases, periods):
     runs = [('single-trajectory kernel (steady_batch, 1 thread)',
              lambda: steady_batch(cases, **opts))]
     runs += [(f'batch kernel, batch of {bs}',
-              (lambda bs=bs: batch_steady(cases, batch_size=bs, **opts))) for bs in (8, 16, 32, 64)]
+              (lambda bs=bs: batch_steady(cases, batch_size=bs, **opts)))
+             for bs in (8, 16, 32, 64)]
     best = {}
     for _ in range(repeats):                      # interleaved: the load hits all alike
         for name, fn in runs:

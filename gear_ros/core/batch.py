@@ -189,6 +189,7 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
     hi = np.empty((R, B))
     lo = np.empty((R, B))
     sums = np.zeros((R, 9, B))
+    tsum = np.zeros((R, 6))
     xde = np.empty(B)
     vde = np.empty(B)
     xn = np.empty(B)
@@ -211,12 +212,16 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
         vde[i] = vd
     n_act = B
     k = 0.0
+    c4s = 0.0
+    s4s = 0.0
     phi0 = Q[Q_PHI, 0]
     for i in range(B):
         c1a[i] = math.cos(omega * (k * h) + Q[Q_PHI, i])
     p = 0
     while p < max_periods and n_act > 0:
         slot = p % R
+        for c in range(6):
+            tsum[slot, c] = 0.0
         for i in range(n_act):
             hi[slot, i] = -math.inf
             lo[slot, i] = math.inf
@@ -314,22 +319,34 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                 okv[i] = ok
                 c4 = c4a[i]
                 s4 = s4a[i]
-                w = 1.0 if ok else 0.0
                 xs[i] = xnew if ok else xs[i]
                 vs[i] = vnew if ok else vs[i]
                 hi[slot, i] = xnew if (ok and xnew > hi[slot, i]) else hi[slot, i]
                 lo[slot, i] = xnew if (ok and xnew < lo[slot, i]) else lo[slot, i]
                 xw = xnew if ok else 0.0
-                sums[slot, 0, i] += w
-                sums[slot, 1, i] += w * c4
-                sums[slot, 2, i] += w * s4
-                sums[slot, 3, i] += w * (c4 * c4)
-                sums[slot, 4, i] += w * (s4 * s4)
-                sums[slot, 5, i] += w * (c4 * s4)
                 sums[slot, 6, i] += xw
                 sums[slot, 7, i] += xw * c4
                 sums[slot, 8, i] += xw * s4
                 c1a[i] = c4
+            # Sums of the fit's basis: once for the batch when it shares the phase.
+            if shared:
+                tsum[slot, 0] += 1.0
+                tsum[slot, 1] += c4s
+                tsum[slot, 2] += s4s
+                tsum[slot, 3] += c4s * c4s
+                tsum[slot, 4] += s4s * s4s
+                tsum[slot, 5] += c4s * s4s
+            else:
+                for i in range(n_act):
+                    c4 = c4a[i]
+                    s4 = s4a[i]
+                    w = 1.0 if okv[i] else 0.0
+                    sums[slot, 0, i] += w
+                    sums[slot, 1, i] += w * c4
+                    sums[slot, 2, i] += w * s4
+                    sums[slot, 3, i] += w * (c4 * c4)
+                    sums[slot, 4, i] += w * (s4 * s4)
+                    sums[slot, 5, i] += w * (c4 * s4)
             for i in range(n_act):
                 if okv[i]:
                     slot_new = cnt[i] & mask
@@ -388,7 +405,10 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                 x_max = max(x_max, hi[q % R, i])
                 x_min = min(x_min, lo[q % R, i])
                 for c in range(9):
-                    out[O_SUMS + c, o] += sums[q % R, c, i]
+                    if shared and c < 6:
+                        out[O_SUMS + c, o] += tsum[q % R, c]
+                    else:
+                        out[O_SUMS + c, o] += sums[q % R, c, i]
             out[O_AMP, o] = 0.5 * (x_max - x_min)
             out[O_MEAN, o] = 0.5 * (x_max + x_min)
             out[O_PERIODS, o] = p

@@ -94,6 +94,11 @@ def test_interrupted_map_resumes_from_the_done_mask(tmp_path):
     resumed = maps.MapStore(tmp_path / 'a.zarr', spec).read()
     for name in maps.QUANTITIES:
         assert np.array_equal(resumed[name], fresh[name], equal_nan=True), name
+    for task in spec.tasks():                                  # the store holds every task
+        direct = maps.compute_task(spec, task)
+        for name in maps.QUANTITIES:
+            assert np.array_equal(resumed[name][spec.slices(task)], direct[name],
+                                  equal_nan=True), name
     calls = []
     maps.run_map(spec, tmp_path / 'a.zarr', workers=1, on_task=lambda *a: calls.append(a))
     assert calls == []                                         # complete: nothing to do

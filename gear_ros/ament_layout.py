@@ -15,7 +15,10 @@ not, and an editable pip install also drops ``data_files``. This fills both gaps
   ``ros2`` is on ``PATH`` and no other ``ros2`` is in the prefix, so a real ros2cli is never
   shadowed or overwritten.
 
-Run it as ``python -m gear_ros.ament_layout``.
+Run it as ``python -m gear_ros.ament_layout``. ``python -m gear_ros.ament_layout --compile``
+does none of that and only compiles the numba kernels that plant and controller use into
+numba's cache (any install: pip, colcon, apt), so that their first start after an install does
+not spend tens of seconds compiling; the nodes would load the same cache.
 """
 from importlib import metadata
 import os
@@ -119,8 +122,32 @@ def install(prefix=None):
     return written
 
 
-def main():
-    """Entry point of ``python -m gear_ros.ament_layout``."""
+def compile_kernels():
+    """Compile (or load) the numba kernels of the plant and controller nodes; return seconds."""
+    import time
+    t0 = time.monotonic()
+    from gear_ros.core import DDEStepper, DelayBuffer, NO_CONTROL, PlantParams
+    from gear_ros.core.history import grid_v, grid_x
+    plant = PlantParams()
+    DDEStepper(plant, NO_CONTROL, control='sampled').step(0.0)      # as PlantNode warms up
+    buffer = DelayBuffer.for_delay(1.0, plant.dt, 0.0, 0.0, 0.0)    # as ControllerNode does
+    buffer.push(plant.dt, 0.0, 0.0)
+    buffer.lookup(0.5 * plant.dt)
+    grid_x(buffer.x, buffer.v, buffer.meta, -0.5, plant.dt)
+    grid_v(buffer.v, buffer.a, buffer.meta, -0.5, plant.dt)
+    return time.monotonic() - t0
+
+
+def main(argv=None):
+    """Entry point of ``python -m gear_ros.ament_layout [--compile]``."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv == ['--compile']:
+        print(f'numba kernels of plant and controller compiled or loaded: '
+              f'{compile_kernels():.1f} s')
+        return 0
+    if argv:
+        sys.stderr.write('usage: python -m gear_ros.ament_layout [--compile]\n')
+        return 2
     for line in install():
         print(f'ament layout: {line}')
     return 0

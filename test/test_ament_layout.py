@@ -56,3 +56,9 @@ def test_ros2_is_installed_where_there_is_none(tmp_path, monkeypatch):
     monkeypatch.setenv('PATH', str(tmp_path / 'empty'))
     ament_layout.install(tmp_path)
     assert 'from gear_ros.ros2cli import main' in (tmp_path / 'bin' / 'ros2').read_text()
+
+
+def test_compile_warms_the_node_kernels(capsys):
+    assert ament_layout.main(['--compile']) == 0
+    assert 'numba kernels of plant and controller compiled or loaded' in capsys.readouterr().out
+    assert ament_layout.main(['--bogus']) == 2

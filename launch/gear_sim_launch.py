@@ -22,7 +22,8 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable, Shutdown
+from launch.actions import (DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable,
+                            Shutdown)
 from launch.conditions import IfCondition
 from launch.substitutions import (EnvironmentVariable, LaunchConfiguration,
                                   PathJoinSubstitution, PythonExpression)
@@ -38,6 +39,22 @@ def scenarios():
     """Return the scenario names: the ``config/*.yaml`` files installed with the package."""
     config = os.path.join(get_package_share_directory(PACKAGE), 'config')
     return sorted(name[:-len('.yaml')] for name in os.listdir(config) if name.endswith('.yaml'))
+
+
+def check_numbers(context):
+    """
+    Refuse a ``rate_hz`` that is no number before any node starts.
+
+    Its conversion for the plant happens only when the plant starts, after the controller:
+    launch then stops with the controller's process still being spawned, and it is left
+    running on its own.
+    """
+    value = LaunchConfiguration('rate_hz').perform(context)
+    try:
+        float(value)
+    except ValueError:
+        raise RuntimeError(f'rate_hz:={value}: expected a number, e.g. 500 or 500.0') from None
+    return []
 
 
 def generate_launch_description():
@@ -82,6 +99,7 @@ def generate_launch_description():
         DeclareLaunchArgument('loop_cpus', default_value=str(cpus[-1]) if len(cpus) > 1 else '',
                               description='CPUs for plant and controller (e.g. 1 or 0,1; '
                                           'empty: not pinned)'),
+        OpaqueFunction(function=check_numbers),
         Node(package=PACKAGE, executable='recorder', name='gear_recorder', output='screen',
              arguments=['-o', LaunchConfiguration('record_file')],
              condition=IfCondition(record), on_exit=stop_launch('recorder')),

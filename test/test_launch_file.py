@@ -137,8 +137,9 @@ def test_record_and_rerun_add_their_nodes_and_the_plant_waits_for_them(tmp_path)
         (REPO / 'config' / 'optimal.yaml').read_text())['/**']['ros__parameters']['g1']
 
 
-@pytest.mark.parametrize('argument', ['scenario:=baseline.yaml', 'mode:=slow', 'record:=yes'])
-def test_a_value_outside_the_choices_stops_the_launch(argument):
+@pytest.mark.parametrize('argument', ['scenario:=baseline.yaml', 'mode:=slow', 'record:=yes',
+                                      'rate_hz:=fast'])
+def test_a_value_outside_the_choices_stops_the_launch_before_any_node(argument):
     with pytest.raises(RuntimeError, match=argument.split(':=')[0]):
         resolve(argument)
 

@@ -8,8 +8,9 @@ adds the MCAP recorder (``record_file``), ``rerun:=true`` the Rerun bridge (``re
 ``loop_cpus`` pins plant and controller (``GEAR_ROS_CPUS``; default: one CPU, the last, as
 ``gear-ros bringup`` does in realtime mode; ``''`` leaves them free). A value outside the
 choices, or a ``rate_hz`` that is no number, stops the launch before anything starts; a value
-a node rejects (``rate_hz:=0``) ends that node. Any node that exits ends the whole launch (the others get SIGINT), and
-``ros2 launch`` then exits with 1 if that node failed (exit code other than 0).
+a node rejects (``rate_hz:=0``) ends that node. Any node that exits ends the whole launch
+(the others get SIGINT), and ``ros2 launch`` then exits with 1 if that node failed (exit code
+other than 0).
 
 DDS discovery stays on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
 environment already says otherwise. Needs a full ROS 2 install (launch and launch_ros are not

@@ -36,18 +36,20 @@ STATUS = {RUNNING: 'running', DIVERGED: 'diverged'}
 
 # Layout of the packed parameter vector P.
 (D1, D2, ETA, F0, F, KF, OMEGA, PHI, G1, G2, TAUD, TAUV, UMAX, ENABLED, XLIM, DT,
- BLO, BMID, BHI) = range(19)
-N_P = 19
+ BLO, BMID, BHI, KF2, KF3) = range(21)
+N_P = 21
 # Layout of the state vector S: step index, x, x', last force, status.
 SK, SX, SV, SU, SST = range(5)
 
 
-def pack(plant, ctrl, phi=0.0, breakpoints=True):
+def pack(plant, ctrl, phi=0.0, breakpoints=True, mesh_harmonics=(0.0, 0.0)):
     """
     Return the parameter vector the kernels take.
 
     ``breakpoints``: the run starts from the constant history, so x'' jumps at t = 0 and the
     steps holding tau_v, 2 tau_v and tau_d are split (a continued run has no such jumps).
+    ``mesh_harmonics``: ``(kf2, kf3)``, the mesh stiffness's 2nd and 3rd harmonics
+    (``gear_ros.loop.load.LoadParams``); zero leaves every result unchanged, bit for bit.
     """
     P = np.empty(N_P)
     P[D1], P[D2], P[ETA] = plant.d1, plant.d2, plant.eta
@@ -61,13 +63,21 @@ def pack(plant, ctrl, phi=0.0, breakpoints=True):
     times = [b for b in (tau_v, 2.0 * tau_v, tau_d) if b > 0.0] if ctrl.enabled else []
     times = sorted(times) if breakpoints and times else [-1.0]
     P[BLO], P[BMID], P[BHI] = times[0], times[len(times) // 2], times[-1]
+    P[KF2], P[KF3] = mesh_harmonics
     return P
 
 
 @njit(cache=True, inline='always')
 def _accel(P, c, x, v, u):
-    """Return x'' given the forcing phase term c = cos(w t + phi)."""
-    return -P[ETA] * v - (1.0 + P[KF] * c) * (P[D1] * x + P[D2] * x * x * x) + P[F0] + P[F] * c + u
+    """
+    Return x'' given the forcing phase term c = cos(w t + phi).
+
+    The mesh stiffness ``1 + kf c + kf2 cos(2 th) + kf3 cos(3 th)`` takes its harmonics from
+    ``c = cos(th)`` (Chebyshev: ``2 c^2 - 1``, ``4 c^3 - 3 c``); with ``kf2 = kf3 = 0`` they add
+    ``+0.0``, which leaves the result unchanged bit for bit.
+    """
+    stiff = (1.0 + P[KF] * c) + (P[KF2] * (2.0 * c * c - 1.0) + P[KF3] * c * (4.0 * c * c - 3.0))
+    return -P[ETA] * v - stiff * (P[D1] * x + P[D2] * x * x * x) + P[F0] + P[F] * c + u
 
 
 @njit(cache=True, inline='always')
@@ -97,7 +107,7 @@ def _delayed(P, bx, bv, ba, meta, c, x, v):
 def as_tuple(P):
     """P as a tuple of scalars: loads the compiler can keep in registers (arrays may alias)."""
     return (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12],
-            P[13], P[14], P[15], P[16], P[17], P[18])
+            P[13], P[14], P[15], P[16], P[17], P[18], P[19], P[20])
 
 
 @njit(cache=True)
@@ -426,9 +436,11 @@ def solve(plant, ctrl=NO_CONTROL, t_end=None, periods=None, control='continuous'
 class DDEStepper:
     """One RK4 step of ``plant.dt`` per :meth:`step`; what the plant node runs per tick."""
 
-    def __init__(self, plant, ctrl=NO_CONTROL, control='sampled', x0=None, v0=0.0):
+    def __init__(self, plant, ctrl=NO_CONTROL, control='sampled', x0=None, v0=0.0,
+                 mesh_harmonics=(0.0, 0.0)):
         _check(plant, ctrl, control)
         self._plant, self._ctrl, self._mode = plant, ctrl, MODES[control]
+        self._harmonics = tuple(float(h) for h in mesh_harmonics)
         self._x0 = plant.static_x if x0 is None else float(x0)
         self._v0 = float(v0)
         self.reset()
@@ -437,7 +449,7 @@ class DDEStepper:
         """Return to t = 0 and the initial constant history."""
         self._hist = _History(self._plant, self._ctrl, self._x0, self._v0)
         self._S = np.array([0.0, self._x0, self._v0, 0.0, RUNNING])
-        self._P = pack(self._plant, self._ctrl)
+        self._P = pack(self._plant, self._ctrl, mesh_harmonics=self._harmonics)
         self.message = 'running'
 
     def set_params(self, plant=None, ctrl=None):
@@ -448,7 +460,7 @@ class DDEStepper:
         if plant.dt != self._plant.dt or ctrl.max_delay_T != self._ctrl.max_delay_T:
             raise ValueError('dt and max_delay_T are fixed for the life of a stepper')
         self._plant, self._ctrl = plant, ctrl
-        self._P = pack(plant, ctrl)
+        self._P = pack(plant, ctrl, mesh_harmonics=self._harmonics)
 
     def step(self, u=None):
         """Advance one step; ``u`` given: hold that external force over the step."""

@@ -1,0 +1,1 @@
+"""ROS-free loop layer: step schedule, command queue, sensor/actuator/load chains."""

@@ -93,7 +93,7 @@ def _setup(plant, ctrl, sensor, actuator, load, lookahead):
 
 @njit(cache=True, inline='always')
 def _command(P, cx, cv, ca, count, r_d, r_v):
-    """Return the controller's force from the delayed measured state at ``r`` steps from the newest sample."""
+    """Return the force from the measured state ``r`` steps from the newest sample."""
     h = P[15]
     xd = tap_x(cx, cv, count, grid_tap(r_d, h))
     vd = tap_v(cv, ca, count, grid_tap(r_v, h), h)

@@ -1,0 +1,75 @@
+"""
+Sensor/actuator/load presets in physical units: a realistic lab rig and a degraded one.
+
+Each preset is a dict of physical specs (um, ms, Hz, N); :func:`preset` converts it with the
+gear's :class:`~gear_ros.core.units.GearUnits` and :func:`yaml_fragment` writes the ROS
+parameter fragment (dimensionless, floats as floats) the config files can merge.
+
+Sources of the lab values (catalogue figures; check the current datasheets before relying on
+them):
+
+* Transmission error from two optical angle encoders (Heidenhain RON 886 class: 36 000 lines,
+  system accuracy +-1 arcsec), ``TE = rb1 th1 - rb2 th2``; 4096-fold interpolation of the
+  0.01 deg signal period gives ~4e-8 rad, i.e. ~3 nm at rb2 = 79.39 mm (resolution 0.005 um),
+  interpolation noise ~0.01 um RMS (assumed). Counter card sampling at 50 kHz with a 2nd-order
+  10 kHz input filter and one sample of transport delay (assumed DAQ figures). Velocity
+  derived from the displacement, low-passed at 5 kHz.
+* Piezo stack: PI P-888.91 PICMA (catalogue: 38 um travel, 3600 N blocking force, 100 N/um
+  stiffness, 40 kHz resonance); open-loop hysteresis 10-15 % of the travel (PI's figure for
+  PICMA stacks) as Bouc-Wen alpha = 0.12 with a ~10 N loop; amplifier: peak current 2 A into
+  ~19 uF gives ~1e5 V/s, i.e. ~3e6 N/s force slew at 3600 N / 120 V; small-signal bandwidth
+  5 kHz (order 2, assumed); 10 us of DAC/processing dead time (assumed); the controller uses
+  at most half the blocking force (1800 N, preloaded stack).
+* Load: random torque fluctuation of 5 N RMS at the mesh with 0.5 ms correlation (assumed).
+"""
+from gear_ros.core.units import (actuator_from_physical, DEFAULT_UNITS, load_from_physical,
+                                 sensor_from_physical)
+
+LAB_RIG = {
+    'sensor': {'noise_rms_um': 0.01, 'resolution_um': 0.005, 'rate_hz': 50e3,
+               'filter_order': 2, 'cutoff_hz': 10e3, 'delay_ms': 0.02,
+               'derive_velocity': True, 'derive_cutoff_hz': 5e3},
+    'actuator': {'dead_time_ms': 0.01, 'u_max_n': 1800.0, 'slew_n_per_s': 3e6,
+                 'bw_alpha': 0.12, 'bw_beta_per_n': 0.01, 'bw_gamma_per_n': 0.002,
+                 'order': 2, 'bandwidth_hz': 5e3, 'stroke_um': 38.0,
+                 'stiffness_n_per_um': 100.0},
+    'load': {'sigma_n': 5.0, 'tau_c_ms': 0.5},
+}
+
+# Cheaper parts, worse wiring: a 10 kHz sensor with 0.3 um noise, 0.1 um steps, 1 % lost
+# samples and a drifting bias; a 1 kHz first-order actuator with 0.1 ms dead time.
+DEGRADED = {
+    'sensor': {'noise_rms_um': 0.3, 'resolution_um': 0.1, 'bias_um': 0.2,
+               'bias_walk_um_rts': 0.5, 'rate_hz': 10e3, 'filter_order': 1, 'cutoff_hz': 2e3,
+               'delay_ms': 0.2, 'dropout': 0.01, 'derive_velocity': True,
+               'derive_cutoff_hz': 1e3},
+    'actuator': {'dead_time_ms': 0.1, 'u_max_n': 200.0, 'slew_n_per_s': 5e5, 'bw_alpha': 0.15,
+                 'bw_beta_per_n': 0.01, 'bw_gamma_per_n': 0.002, 'order': 1,
+                 'bandwidth_hz': 1e3},
+    'load': {'sigma_n': 20.0, 'tau_c_ms': 1.0},
+}
+
+PRESETS = {'ideal': {'sensor': {}, 'actuator': {}, 'load': {}}, 'lab': LAB_RIG,
+           'degraded': DEGRADED}
+
+
+def preset(name, units=DEFAULT_UNITS):
+    """Return ``(SensorParams, ActuatorParams, LoadParams)`` of preset ``name``."""
+    if name not in PRESETS:
+        raise ValueError(f'unknown chain preset {name!r} (known: {", ".join(PRESETS)})')
+    spec = PRESETS[name]
+    return (sensor_from_physical(units, **spec['sensor']),
+            actuator_from_physical(units, **spec['actuator']),
+            load_from_physical(units, **spec['load']))
+
+
+def yaml_fragment(name, units=DEFAULT_UNITS, prefix=('sensor', 'actuator', 'load')):
+    """Return the ROS parameter YAML fragment of preset ``name`` (``sensor.noise_rms: ...``)."""
+    from dataclasses import asdict
+    lines = [f'# chain preset {name!r}, dimensionless (see gear_ros/loop/presets.py)']
+    for pre, params in zip(prefix, preset(name, units)):
+        for key, value in asdict(params).items():
+            text = ('true' if value else 'false') if isinstance(value, bool) else (
+                str(value) if isinstance(value, int) else repr(float(value)))
+            lines.append(f'{pre}.{key}: {text}')
+    return '\n'.join(lines) + '\n'

@@ -54,7 +54,7 @@ def test_ideal_chains_equal_solve_sampled_bit_for_bit(la):
 
 
 def _python_lockstep(plant, ctrl, sensor, actuator, load, n, seed, la):
-    """The plant node and controller node in one Python loop (DelayBuffer, grid_x/grid_v)."""
+    """Run the plant node and controller node in one Python loop (DelayBuffer, grid_x/v)."""
     chains = PlantChains(plant, sensor, actuator, load, seed)
     stepper = DDEStepper(plant, mesh_harmonics=chains.mesh_harmonics)
     dt = plant.dt
@@ -227,6 +227,7 @@ def test_load_draw_depends_only_on_seed_and_step():
     la = [a.force(k) for k in range(50)]
     lb = [b.force(k) for k in range(50)]
     assert la == lb and len(set(la)) == 50
+    np.testing.assert_array_equal(la, [normals(9, LOAD, k // 4, 0)[k % 4] for k in range(50)])
     with pytest.raises(ValueError):
         a.force(99)
 

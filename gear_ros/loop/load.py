@@ -6,7 +6,9 @@ standard deviation ``sigma``, correlation time ``tau_c``: autocorrelation
 ``sigma^2 exp(-|s| / tau_c)``). It is discretised exactly at the plant step,
 ``l_{k+1} = a l_k + sigma sqrt(1 - a^2) n_{k+1}``, ``a = exp(-dt / tau_c)``, starting from
 the stationary law (``l_0 = sigma n_0``), and held over each step like the control force. Each
-``n_k`` is keyed by ``(seed, step, stream)``. ``tau_c = 0`` gives independent draws per step.
+``n_k`` is a pure function of ``(seed, k)``: normal ``k mod 4`` of the Philox block keyed by
+``(seed, LOAD, k // 4)`` (one block, four Box-Muller normals, serves four steps; the block in
+use is cached in the state, which changes no value). ``tau_c = 0``: independent draws per step.
 
 Higher harmonics of the mesh stiffness enter the plant's right-hand side,
 ``1 + kf cos(th) + kf2 cos(2 th) + kf3 cos(3 th)`` with ``th = w t + phi`` (in phase with the
@@ -18,7 +20,7 @@ import math
 
 from gear_ros.core.params import _check_fields, _p, TIME
 from gear_ros.loop.actuator import FORCE
-from gear_ros.loop.rng import box_muller, LOAD, uniforms
+from gear_ros.loop.rng import LOAD, normals
 from numba import njit
 import numpy as np
 
@@ -63,18 +65,31 @@ def pack_load(p, dt):
                      if p.tau_c > 0.0 else p.sigma, p.sigma])
 
 
+N_SL = 7
+
+
+def load_state():
+    """Return the load state before step 0: value, next step, cached block index, 4 normals."""
+    S = np.zeros(N_SL)
+    S[2] = -1.0
+    return S
+
+
 @njit(cache=True, inline='always')
-def load_normal(seed, k):
-    """Return the standard normal of the load at step ``k``."""
-    u0, u1, _, _ = uniforms(seed, LOAD, k, 0)
-    return box_muller(u0, u1)[0]
+def load_normal(S, seed, k):
+    """Return the standard normal of the load at step ``k`` (block ``k // 4``, cached in S)."""
+    b = math.floor(k * 0.25)
+    if S[2] != b:
+        S[3], S[4], S[5], S[6] = normals(seed, LOAD, b, 0)
+        S[2] = b
+    return S[3 + int(k - 4.0 * b)]
 
 
 @njit(cache=True, inline='always')
 def load_step(P, S, seed, k):
     """Return the load held over step ``k`` (``S[0]``: the current value, ``S[1]``: next k)."""
     if P[L_SIG] > 0.0:
-        z = load_normal(seed, k)
+        z = load_normal(S, seed, k)
         S[0] = P[L_SIG] * z if k == 0 else P[L_A] * S[0] + P[L_Q] * z
     S[1] = k + 1.0
     return S[0]
@@ -91,7 +106,7 @@ class LoadChain:
     def __init__(self, params, dt, seed=0):
         self._P = pack_load(params, dt)
         self.params, self.dt, self.seed = params, dt, int(seed)
-        self._S = np.zeros(2)
+        self._S = load_state()
 
     def force(self, k):
         """Return the random load held over step ``k`` (steps in order from 0)."""

@@ -27,7 +27,8 @@ from gear_ros.core.history import buf_push, capacity_for, grid_tap, tap_v, tap_x
 from gear_ros.core.params import NO_CONTROL
 from gear_ros.loop.actuator import (actuator_state, actuator_step, ActuatorChain,
                                     as_actuator_tuple, IDEAL_ACTUATOR, pack_actuator)
-from gear_ros.loop.load import IDEAL_LOAD, load_step, LoadChain, pack_load, validate_load
+from gear_ros.loop.load import (IDEAL_LOAD, load_state, load_step, LoadChain, pack_load,
+                                validate_load)
 from gear_ros.loop.sensor import (as_sensor_tuple, IDEAL_SENSOR, pack_sensor, sensor_state,
                                   sensor_step, SensorChain, T_DROPPED)
 from numba import njit, prange
@@ -171,7 +172,7 @@ def _core(P, PS, PA, PL, seed, n, la, cap, x0, v0, SS, ring, SA, aring, SL, stor
 def _states(plant, sensor, actuator, x0, v0):
     SS, ring = sensor_state(sensor, plant.dt, x0, v0)
     SA, aring = actuator_state(actuator, plant.dt)
-    return SS, ring, SA, aring, np.zeros(2)
+    return SS, ring, SA, aring, load_state()
 
 
 def _n_steps(plant, t_end, periods):
@@ -228,12 +229,12 @@ def solve_loop(plant, ctrl=NO_CONTROL, sensor=IDEAL_SENSOR, actuator=IDEAL_ACTUA
 
 
 @njit(cache=True, parallel=True)
-def _monte_carlo(P, PS, PA, PL, seeds, n, la, cap, x0, v0, SS, ring, SA, aring, win_from):
+def _monte_carlo(P, PS, PA, PL, seeds, n, la, cap, x0, v0, SS, ring, SA, aring, SL, win_from):
     amp = np.empty(seeds.shape[0])
     for i in prange(seeds.shape[0]):
         out = np.zeros((9, 1))
         done, hi, lo = _core(P, PS, PA, PL, seeds[i], n, la, cap, x0, v0, SS.copy(),
-                             ring.copy(), SA.copy(), aring.copy(), np.zeros(2), False, out,
+                             ring.copy(), SA.copy(), aring.copy(), SL.copy(), False, out,
                              win_from)
         amp[i] = 0.5 * (hi - lo) if done == n else math.nan
     return amp
@@ -267,9 +268,8 @@ def monte_carlo(plant, ctrl=NO_CONTROL, sensor=IDEAL_SENSOR, actuator=IDEAL_ACTU
     n = _n_steps(plant, None, periods)
     win_from = n - int(round(steady_periods * plant.forcing_period / plant.dt))
     x0 = plant.static_x if x0 is None else float(x0)
-    SS, ring, SA, aring, _ = _states(plant, sensor, actuator, x0, 0.0)
-    return _monte_carlo(P, PS, PA, PL, seeds, n, la, cap, x0, 0.0, SS, ring, SA, aring,
-                        max(win_from, 0))
+    states = _states(plant, sensor, actuator, x0, 0.0)
+    return _monte_carlo(P, PS, PA, PL, seeds, n, la, cap, x0, 0.0, *states, max(win_from, 0))
 
 
 def mean_ci(values, level=0.95):

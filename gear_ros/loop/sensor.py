@@ -222,10 +222,11 @@ def sensor_step(P, S, ring, seed, k, x, v):
             f1 = S[T_FX1]
             S[T_FX0] = P[S_P00] * f0 + P[S_P01] * f1 + P[S_G00] * S[T_UX] + P[S_G10] * x
             S[T_FX1] = P[S_P10] * f0 + P[S_P11] * f1 + P[S_G01] * S[T_UX] + P[S_G11] * x
-            f0 = S[T_FV0]
-            f1 = S[T_FV1]
-            S[T_FV0] = P[S_P00] * f0 + P[S_P01] * f1 + P[S_G00] * S[T_UV] + P[S_G10] * v
-            S[T_FV1] = P[S_P10] * f0 + P[S_P11] * f1 + P[S_G01] * S[T_UV] + P[S_G11] * v
+            if P[S_DERIVE] == 0.0:              # a derived velocity needs no v channel
+                f0 = S[T_FV0]
+                f1 = S[T_FV1]
+                S[T_FV0] = P[S_P00] * f0 + P[S_P01] * f1 + P[S_G00] * S[T_UV] + P[S_G10] * v
+                S[T_FV1] = P[S_P10] * f0 + P[S_P11] * f1 + P[S_G01] * S[T_UV] + P[S_G11] * v
         S[T_UX] = x
         S[T_UV] = v
         yx = S[T_FX0]

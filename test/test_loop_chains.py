@@ -12,6 +12,7 @@ from gear_ros.loop.sensor import SensorChain, SensorParams, validate_sensor
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+import yaml
 
 DT = 0.01
 
@@ -335,6 +336,8 @@ def test_presets_are_valid_and_yaml_has_floats():
         s, a, ld = preset(name)
         assert not validate_sensor(s, DT) and not validate_actuator(a, DT)
         text = yaml_fragment(name)
-        assert 'sensor.noise_rms: ' in text and 'actuator.order: ' in text
+        params = yaml.safe_load(text)['/**']['ros__parameters']
+        assert params['sensor.noise_rms'] == s.noise_rms and params['actuator.order'] == a.order
+        assert isinstance(params['load.kf2'], float) and params['seed'] == 0
     with pytest.raises(ValueError):
         preset('nope')

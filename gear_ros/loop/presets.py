@@ -63,13 +63,30 @@ def preset(name, units=DEFAULT_UNITS):
             load_from_physical(units, **spec['load']))
 
 
-def yaml_fragment(name, units=DEFAULT_UNITS, prefix=('sensor', 'actuator', 'load')):
-    """Return the ROS parameter YAML fragment of preset ``name`` (``sensor.noise_rms: ...``)."""
+def yaml_fragment(name, units=DEFAULT_UNITS, seed=0):
+    """
+    Return the ROS params YAML of preset ``name`` (``/**: ros__parameters:``), mergeable.
+
+    Parameters are namespaced ``sensor.*``, ``actuator.*``, ``load.*`` plus ``seed``; values
+    are dimensionless (floats written as floats), each with its physical spec as a comment.
+    """
     from dataclasses import asdict
-    lines = [f'# chain preset {name!r}, dimensionless (see gear_ros/loop/presets.py)']
-    for pre, params in zip(prefix, preset(name, units)):
+    spec = PRESETS[name] if name in PRESETS else None
+    if spec is None:
+        raise ValueError(f'unknown chain preset {name!r} (known: {", ".join(PRESETS)})')
+    lines = [f'# Chain preset {name!r} (gear_ros/loop/presets.py: sources there), '
+             f'dimensionless; scales: b = {units.length * 1e6:g} um, 1 / omega_n = '
+             f'{units.time * 1e6:.4g} us, k0 b = {units.force:g} N.',
+             '/**:', '  ros__parameters:', f'    seed: {int(seed)}']
+    for pre, params in zip(('sensor', 'actuator', 'load'), preset(name, units)):
+        physical = ', '.join(f'{k} = {v}' for k, v in spec[pre].items()) or 'ideal'
+        lines.append(f'    # {pre}: {physical}')
         for key, value in asdict(params).items():
-            text = ('true' if value else 'false') if isinstance(value, bool) else (
-                str(value) if isinstance(value, int) else repr(float(value)))
-            lines.append(f'{pre}.{key}: {text}')
+            if isinstance(value, bool):
+                text = 'true' if value else 'false'
+            elif isinstance(value, int):
+                text = str(value)
+            else:
+                text = repr(float(value))
+            lines.append(f'    {pre}.{key}: {text}')
     return '\n'.join(lines) + '\n'

@@ -84,6 +84,9 @@ def main(argv=None):
         print(f'{name:36s} {wall / n * 1e6:8.3f} {cpu / n * 1e6:8.3f} {wall / ref:6.2f}')
 
     chains = PlantChains(plant, *lab, seed=1)
+    chains.measure(0, 0.1, 0.0)               # compile (or load the cache) before timing
+    chains.force(0, 0.01)
+    chains = PlantChains(plant, *lab, seed=1)
     m = 20000
 
     def per_step():

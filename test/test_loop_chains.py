@@ -7,8 +7,9 @@ from gear_ros.loop.actuator import ActuatorChain, ActuatorParams, bouc_wen, vali
 from gear_ros.loop.load import LoadChain, LoadParams
 from gear_ros.loop.offline import lookahead_limit, monte_carlo, PlantChains, solve_loop
 from gear_ros.loop.presets import preset, yaml_fragment
-from gear_ros.loop.rng import LOAD, normals, raw_block, SENSOR, uniforms
+from gear_ros.loop.rng import _mulhilo, LOAD, mulhilo_split, normals, raw_block, SENSOR, uniforms
 from gear_ros.loop.sensor import SensorChain, SensorParams, validate_sensor
+from numba import njit
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -25,6 +26,19 @@ def test_philox_equals_numpy(seed, stream, step, block):
     counter = np.array([step - 1, block, 0, 0], dtype=np.uint64)
     gen = np.random.Philox(key=np.array([seed, stream], dtype=np.uint64), counter=counter)
     np.testing.assert_array_equal(raw_block(seed, stream, step, block), gen.random_raw(4))
+
+
+@njit
+def _both_mulhilo(a, b):
+    return _mulhilo(a, b), mulhilo_split(a, b)
+
+
+def test_mulhilo_is_the_128_bit_product():
+    rng = np.random.default_rng(1)
+    for a, b in rng.integers(0, 2 ** 64, size=(200, 2), dtype=np.uint64):
+        fast, split = _both_mulhilo(a, b)
+        exact = int(a) * int(b)
+        assert fast == split == (exact >> 64, exact & (2 ** 64 - 1))
 
 
 def test_draws_are_uniform_and_normal_and_keyed():

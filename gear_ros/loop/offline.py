@@ -93,11 +93,10 @@ def _setup(plant, ctrl, sensor, actuator, load, lookahead):
 
 
 @njit(cache=True, inline='always')
-def _command(P, cx, cv, ca, count, r_d, r_v):
-    """Return the force from the measured state ``r`` steps from the newest sample."""
-    h = P[15]
-    xd = tap_x(cx, cv, count, grid_tap(r_d, h))
-    vd = tap_v(cv, ca, count, grid_tap(r_v, h), h)
+def _command(P, cx, cv, ca, count, tap_d, tap_v_):
+    """Return the force from the measured state at the taps (``grid_tap`` plans)."""
+    xd = tap_x(cx, cv, count, tap_d)
+    vd = tap_v(cv, ca, count, tap_v_, P[15])
     return _feedback(P, xd, vd)
 
 
@@ -124,7 +123,14 @@ def _core(P, PS, PA, PL, seed, n, la, cap, x0, v0, SS, ring, SA, aring, SL, stor
     cv = np.zeros(cap)
     ca = np.full(cap, np.nan)
     cmeta = np.zeros(1, dtype=np.int64)
-    cmds = np.zeros(la + 1)
+    ring_n = 1
+    while ring_n <= la:                                 # a power of two > la: slots by mask
+        ring_n *= 2
+    cmask = ring_n - 1
+    cmds = np.zeros(ring_n)
+    # steady state: the command for k + la from the newest sample k (fixed plans for the run)
+    steady_d = grid_tap(la - tau_d, h)
+    steady_v = grid_tap(la - tau_v, h)
     x, v = x0, v0
     c = _phase(P, 0.0)
     x_hi = -math.inf
@@ -136,11 +142,11 @@ def _core(P, PS, PA, PL, seed, n, la, cap, x0, v0, SS, ring, SA, aring, SL, stor
         if i == 0:
             buf_push(ct, cx, cv, ca, cmeta, 0.0, xm, vm, math.nan)
             for j in range(la + 1):
-                cmds[j] = _command(P, cx, cv, ca, cmeta[0], j - tau_d, j - tau_v)
+                cmds[j] = _command(P, cx, cv, ca, cmeta[0], grid_tap(j - tau_d, h),
+                                   grid_tap(j - tau_v, h))
         else:
             buf_push(ct, cx, cv, ca, cmeta, k * h, xm, vm, math.nan)
-            cmds[(i + la) % (la + 1)] = _command(P, cx, cv, ca, cmeta[0], la - tau_d,
-                                                 la - tau_v)
+            cmds[(i + la) & cmask] = _command(P, cx, cv, ca, cmeta[0], steady_d, steady_v)
         if store:
             out[0, i] = k * h
             out[1, i] = x
@@ -153,7 +159,7 @@ def _core(P, PS, PA, PL, seed, n, la, cap, x0, v0, SS, ring, SA, aring, SL, stor
             x_lo = min(x_lo, x)
         if i == n:
             break
-        u_cmd = cmds[i % (la + 1)]
+        u_cmd = cmds[i & cmask]
         ua = actuator_step(PA, SA, aring, k, u_cmd)
         ld = load_step(PL, SL, seed, k)
         ok, xn, vn, _, c, _ = _rk4(P, plan, EXTERNAL, ua + ld, dbt, dbt, dbt, dbt, dmeta, k, x,

@@ -12,7 +12,9 @@ of counter ``c + 1`` (numpy increments before it draws), which the tests check w
 """
 import math
 
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 import numpy as np
 
 _M0 = np.uint64(0xD2E7470EE14C6C93)
@@ -28,9 +30,23 @@ _2M53 = 2.0 ** -53
 SENSOR, ACTUATOR, LOAD = 1, 2, 3
 
 
+@intrinsic
+def _mulhilo(typingctx, a, b):
+    """Return the high and low 64-bit words of the 128-bit product ``a * b`` (one LLVM mul)."""
+    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        i128 = ir.IntType(128)
+        p = builder.mul(builder.zext(args[0], i128), builder.zext(args[1], i128))
+        hi = builder.trunc(builder.lshr(p, ir.Constant(i128, 64)), ir.IntType(64))
+        lo = builder.trunc(p, ir.IntType(64))
+        return context.make_tuple(builder, signature.return_type, (hi, lo))
+    return sig, codegen
+
+
 @njit(cache=True, inline='always')
-def _mulhilo(a, b):
-    """Return the high and low 64-bit words of the 128-bit product ``a * b``."""
+def mulhilo_split(a, b):
+    """Return ``(hi, lo)`` of ``a * b`` from 32-bit halves (portable check of the intrinsic)."""
     a_lo = a & _LO32
     a_hi = a >> _S32
     b_lo = b & _LO32

@@ -152,8 +152,8 @@ def foh(A, B, h):
 N_PS = 21
 # State layout.
 (T_FX0, T_FX1, T_FV0, T_FV1, T_UX, T_UV, T_HX, T_HV, T_BX, T_BV, T_KLAST, T_XLAST, T_DV,
- T_DROPPED, T_SAMPLES, T_K) = range(16)
-N_SS = 16
+ T_DROPPED, T_SAMPLES, T_K, T_FLOOR) = range(17)
+N_SS = 17
 
 
 def pack_sensor(p, dt):
@@ -236,7 +236,10 @@ def sensor_step(P, S, ring, seed, k, x, v):
         yv = v
     # 2. sample-and-hold
     ratio = P[S_RATIO]
-    take = ratio >= 1.0 or k == 0 or math.floor(k * ratio) > math.floor((k - 1.0) * ratio)
+    fl = math.floor(k * ratio)
+    # floor((k - 1) ratio) is the previous step's floor(k ratio): kept in the state
+    take = ratio >= 1.0 or k == 0 or fl > S[T_FLOOR]
+    S[T_FLOOR] = fl
     dropped = False
     if take:
         S[T_SAMPLES] += 1.0

@@ -345,6 +345,25 @@ def test_monte_carlo_matches_single_runs_and_is_reproducible():
                                                     seeds=[3, 4], periods=20, steady_periods=5))
 
 
+def test_run_time_changes_apply_from_the_next_step():
+    a = ActuatorChain(ActuatorParams(u_max=1.0), DT)
+    assert a.apply(0, 2.0) == 1.0
+    a.set_params(ActuatorParams(u_max=0.5))
+    assert a.apply(1, 2.0) == 0.5
+    with pytest.raises(ValueError, match='read-only'):
+        a.set_params(ActuatorParams(order=1, bandwidth=1.0))
+    s = SensorChain(SensorParams(), DT, x0=0.0)
+    assert s.measure(0, 0.26, 0.0)[0] == 0.26
+    s.set_params(SensorParams(resolution=0.1))
+    assert s.measure(1, 0.26, 0.0)[0] == pytest.approx(0.3)
+    with pytest.raises(ValueError, match='read-only'):
+        s.set_params(SensorParams(delay=0.05))
+    chains = PlantChains(load_scenario('baseline')[0])
+    chains.set_params(load=LoadParams(sigma=0.1))
+    with pytest.raises(ValueError, match='read-only'):
+        chains.set_params(load=LoadParams(kf2=0.1))
+
+
 def test_presets_are_valid_and_yaml_has_floats():
     for name in ('lab', 'degraded'):
         s, a, ld = preset(name)

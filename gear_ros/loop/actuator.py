@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import math
 
 from gear_ros.core.params import _check_fields, _p, TIME
-from gear_ros.loop.sensor import ANGULAR, delay_steps, LENGTH, lowpass_ss
+from gear_ros.loop.sensor import _check_read_only, ANGULAR, delay_steps, LENGTH, lowpass_ss
 from numba import njit
 import numpy as np
 
@@ -38,7 +38,7 @@ STIFFNESS = 'k0 (mesh stiffness units)'
 class ActuatorParams:
     """Force actuator between the controller and the plant; ideal defaults."""
 
-    dead_time: float = _p(0.0, 'Dead time (rounded to whole steps)', TIME, (0.0, 100.0))
+    dead_time: float = _p(0.0, 'Dead time (rounded to whole steps)', TIME, (0.0, 100.0), True)
     u_max: float = _p(0.0, 'Command saturation |u| <= u_max (0 = none)', FORCE, (0.0, 100.0))
     slew_rate: float = _p(0.0, 'Slew-rate limit on the command (0 = none)', SLEW, (0.0, 1e6))
     bw_alpha: float = _p(0.0, 'Bouc-Wen hysteresis gain alpha (0 = no hysteresis)',
@@ -46,7 +46,8 @@ class ActuatorParams:
     bw_beta: float = _p(0.0, 'Bouc-Wen beta (loop shape; beta > |gamma|)', INV_FORCE,
                         (0.0, 1e6))
     bw_gamma: float = _p(0.0, 'Bouc-Wen gamma (loop shape)', INV_FORCE, (-1e6, 1e6))
-    order: int = _p(0, 'Bandwidth low-pass order: 0 (none), 1 or 2', bounds=(0, 2))
+    order: int = _p(0, 'Bandwidth low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
+                    read_only=True)
     bandwidth: float = _p(0.0, 'Bandwidth (corner frequency) of the force response', ANGULAR,
                           (0.0, 1e5))
     damping: float = _p(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 response',
@@ -218,6 +219,12 @@ class ActuatorChain:
         self._P = pack_actuator(params, dt)
         self.params, self.dt = params, dt
         self._S, self._ring = actuator_state(params, dt)
+
+    def set_params(self, params):
+        """Use ``params`` from the next step on (read-only fields must stay; state is kept)."""
+        _check_read_only(self.params, params)
+        self._P = pack_actuator(params, self.dt)
+        self.params = params
 
     def apply(self, k, u_cmd):
         """Return the force held over step ``k`` for the command ``u_cmd`` of step ``k``."""

@@ -21,6 +21,7 @@ import math
 from gear_ros.core.params import _check_fields, _p, TIME
 from gear_ros.loop.actuator import FORCE
 from gear_ros.loop.rng import LOAD, normals
+from gear_ros.loop.sensor import _check_read_only
 from numba import njit
 import numpy as np
 
@@ -33,8 +34,10 @@ class LoadParams:
                       (0.0, 10.0))
     tau_c: float = _p(1.0, 'Correlation time of the random load (0 = white per step)', TIME,
                       (0.0, 1e6))
-    kf2: float = _p(0.0, 'Mesh stiffness 2nd harmonic amplitude (cos 2 w t)', bounds=(-0.5, 0.5))
-    kf3: float = _p(0.0, 'Mesh stiffness 3rd harmonic amplitude (cos 3 w t)', bounds=(-0.5, 0.5))
+    kf2: float = _p(0.0, 'Mesh stiffness 2nd harmonic amplitude (cos 2 w t)', bounds=(-0.5, 0.5),
+                    read_only=True)
+    kf3: float = _p(0.0, 'Mesh stiffness 3rd harmonic amplitude (cos 3 w t)', bounds=(-0.5, 0.5),
+                    read_only=True)
 
 
 IDEAL_LOAD = LoadParams()
@@ -107,6 +110,12 @@ class LoadChain:
         self._P = pack_load(params, dt)
         self.params, self.dt, self.seed = params, dt, int(seed)
         self._S = load_state()
+
+    def set_params(self, params):
+        """Use ``params`` from the next step on (``kf2``/``kf3`` are read-only: the stepper's)."""
+        _check_read_only(self.params, params)
+        self._P = pack_load(params, self.dt)
+        self.params = params
 
     def force(self, k):
         """Return the random load held over step ``k`` (steps in order from 0)."""

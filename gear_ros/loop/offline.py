@@ -313,6 +313,13 @@ class PlantChains:
         self.u_applied = 0.0
         self.load_force = 0.0
 
+    def set_params(self, sensor=None, actuator=None, load=None):
+        """Use new chain parameters from the next step (run-time changes; state is kept)."""
+        for chain, params in ((self.sensor, sensor), (self.actuator, actuator),
+                              (self.load, load)):
+            if params is not None:
+                chain.set_params(params)
+
     def measure(self, k, x, v):
         """Return ``(xm, vm, dropped)`` for the true state at step ``k``."""
         return self.sensor.measure(k, x, v)

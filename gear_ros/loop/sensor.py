@@ -65,16 +65,18 @@ class SensorParams:
     resolution: float = _p(0.0, 'Displacement quantisation step (0 = none)', LENGTH,
                            (0.0, 10.0))
     rate: float = _p(0.0, 'Sample rate (0 = every plant step; at most 1 / dt)', RATE,
-                     (0.0, 1e4))
-    filter_order: int = _p(0, 'Anti-alias low-pass order: 0 (none), 1 or 2', bounds=(0, 2))
+                     (0.0, 1e4), True)
+    filter_order: int = _p(0, 'Anti-alias low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
+                           read_only=True)
     cutoff: float = _p(0.0, 'Anti-alias cutoff (corner) frequency', ANGULAR, (0.0, 1e5))
     filter_damping: float = _p(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 low-pass '
                                '(0.7071: Butterworth)', bounds=(0.05, 5.0))
-    delay: float = _p(0.0, 'Transport delay (rounded to whole steps)', TIME, (0.0, 100.0))
+    delay: float = _p(0.0, 'Transport delay (rounded to whole steps)', TIME, (0.0, 100.0),
+                      True)
     dropout: float = _p(0.0, 'Probability that a sample is lost (the last one is held)',
                         bounds=(0.0, 0.99))
     derive_velocity: bool = _p(False, 'Velocity derived from the displacement samples (true) '
-                               'or measured (false)')
+                               'or measured (false)', read_only=True)
     derive_cutoff: float = _p(0.0, 'Low-pass cutoff on the derived velocity (0 = none)',
                               ANGULAR, (0.0, 1e5))
     v_noise_rms: float = _p(0.0, 'Velocity noise RMS per sample (measured velocity)', VELOCITY,
@@ -90,6 +92,15 @@ class SensorParams:
 
 
 IDEAL_SENSOR = SensorParams()
+
+
+def _check_read_only(old, new):
+    """Raise ``ValueError`` when ``new`` changes a read-only field of ``old``."""
+    from dataclasses import fields
+    changed = [f.name for f in fields(old) if f.metadata['read_only']
+               and getattr(old, f.name) != getattr(new, f.name)]
+    if changed:
+        raise ValueError(f'read-only (fixed for a run): {", ".join(changed)}')
 
 
 def delay_steps(delay, dt):
@@ -321,6 +332,12 @@ class SensorChain:
         self._P = pack_sensor(params, dt)
         self.params, self.dt, self.seed = params, dt, int(seed)
         self._S, self._ring = sensor_state(params, dt, float(x0), float(v0))
+
+    def set_params(self, params):
+        """Use ``params`` from the next step on (read-only fields must stay; state is kept)."""
+        _check_read_only(self.params, params)
+        self._P = pack_sensor(params, self.dt)
+        self.params = params
 
     def measure(self, k, x, v):
         """

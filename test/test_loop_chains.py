@@ -374,3 +374,12 @@ def test_presets_are_valid_and_yaml_has_floats():
         assert isinstance(params['load.kf2'], float) and params['seed'] == 0
     with pytest.raises(ValueError):
         preset('nope')
+
+
+def test_loop_imports_without_ros():
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['rclpy'] = None; import gear_ros.loop.offline, "
+            "gear_ros.loop.robustness, gear_ros.core.units; "
+            "assert 'rclpy' not in [m for m in sys.modules if sys.modules[m] is not None]")
+    subprocess.run([sys.executable, '-c', code], check=True, timeout=300)

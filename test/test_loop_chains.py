@@ -376,10 +376,16 @@ def test_presets_are_valid_and_yaml_has_floats():
         preset('nope')
 
 
+def test_seed_parameter_validates():
+    from gear_ros.loop.offline import ChainSeed, validate_seed
+    assert not validate_seed(ChainSeed(7))
+    assert validate_seed(ChainSeed(-1)) and validate_seed(ChainSeed(1.5))
+
+
 def test_loop_imports_without_ros():
     import subprocess
     import sys
-    code = ("import sys; sys.modules['rclpy'] = None; import gear_ros.loop.offline, "
-            "gear_ros.loop.robustness, gear_ros.core.units; "
-            "assert 'rclpy' not in [m for m in sys.modules if sys.modules[m] is not None]")
+    code = ('import sys; sys.modules["rclpy"] = None; import gear_ros.loop.offline, '
+            'gear_ros.loop.robustness, gear_ros.core.units; '
+            'assert "rclpy" not in [m for m in sys.modules if sys.modules[m] is not None]')
     subprocess.run([sys.executable, '-c', code], check=True, timeout=300)

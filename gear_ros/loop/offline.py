@@ -24,7 +24,7 @@ import math
 from gear_ros.core.dde import (_check, _feedback, _phase, _plan, _rk4, as_tuple, EXTERNAL, pack,
                                RUNNING)
 from gear_ros.core.history import buf_push, capacity_for, grid_tap, tap_v, tap_x
-from gear_ros.core.params import NO_CONTROL
+from gear_ros.core.params import _check_fields, _p, NO_CONTROL
 from gear_ros.loop.actuator import (actuator_state, actuator_step, ActuatorChain,
                                     as_actuator_tuple, IDEAL_ACTUATOR, pack_actuator)
 from gear_ros.loop.load import (IDEAL_LOAD, load_state, load_step, LoadChain, pack_load,
@@ -33,6 +33,22 @@ from gear_ros.loop.sensor import (as_sensor_tuple, IDEAL_SENSOR, pack_sensor, se
                                   sensor_step, SensorChain, T_DROPPED)
 from numba import njit, prange
 import numpy as np
+
+
+@dataclass(frozen=True)
+class ChainSeed:
+    """The seed of every draw of the chains (a ROS parameter ``seed``; read-only)."""
+
+    seed: int = _p(0, 'Seed of every random draw: draw = f(seed, stream, step)',
+                   bounds=(0, 2 ** 63 - 1), read_only=True)
+
+
+def validate_seed(p):
+    """Return every problem with ``p`` in words; empty means valid."""
+    errors = _check_fields(p)
+    if not errors and not isinstance(p.seed, int):
+        errors.append(f'seed must be a whole number, got {p.seed!r}')
+    return errors
 
 
 @dataclass(frozen=True)
@@ -336,5 +352,5 @@ class PlantChains:
         return int(self.sensor._S[T_DROPPED])
 
 
-__all__ = ['LoopResult', 'PlantChains', 'RUNNING', 'lookahead_limit', 'mean_ci', 'monte_carlo',
-           'solve_loop']
+__all__ = ['ChainSeed', 'LoopResult', 'PlantChains', 'RUNNING', 'lookahead_limit', 'mean_ci',
+           'monte_carlo', 'solve_loop', 'validate_seed']

@@ -5,7 +5,12 @@ The closed loop without ROS: what the plant and controller nodes and the offline
 :class:`ControllerLoop` (delay line, lookahead, force commands) talk to the world through
 callbacks and a clock (:class:`WallClock`, or :class:`FakeClock` in tests), so every loop
 behaviour runs deterministically without DDS; :mod:`gear_ros.loop.inprocess` connects the two
-through a simulated link for offline runs and tests.
+through a simulated link for offline runs and tests. Between the plant's state and the
+controller, and between the command and the applied force, sit the sensor, actuator and load
+chains (:mod:`gear_ros.loop.sensor`, :mod:`~gear_ros.loop.actuator`, :mod:`~gear_ros.loop.load`,
+keyed random draws from :mod:`~gear_ros.loop.rng`); :func:`gear_ros.loop.offline.solve_loop` is
+the compiled offline loop with them, equal to the per-step :class:`~gear_ros.loop.offline.
+PlantChains` that the plant node runs.
 """
 from gear_ros.loop.clock import FakeClock, WallClock
 from gear_ros.loop.commands import CommandQueue

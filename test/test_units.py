@@ -1,8 +1,8 @@
 """Physical units: scales from the study's gear data, conversions both ways, the clock."""
 import math
 
-from gear_ros.core.units import (actuator_from_physical, DEFAULT_UNITS, disc_inertia, GearData,
-                                 GearUnits, load_from_physical, sensor_from_physical)
+from gear_ros.core.units import DEFAULT_UNITS, disc_inertia, GearData, GearUnits
+from gear_ros.loop.presets import actuator_from_physical, load_from_physical, sensor_from_physical
 from gear_ros.loop.sensor import pack_sensor, S_SIGX
 import pytest
 

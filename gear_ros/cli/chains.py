@@ -54,7 +54,7 @@ def run(args):
         mc_periods=args.mc_periods, progress=lambda m: print(m, file=sys.stderr))
     result['units'] = units.summary()
     (args.out / 'chains.json').write_text(json.dumps(result, indent=1))
-    paths = robustness.plot(result, args.out)
+    paths = plot(result, args.out)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -71,3 +71,56 @@ def run(args):
     for path in paths + [args.out / 'chains.json']:
         print(path)
     return 0
+
+
+def plot(result, out_dir):
+    """Write the study's figures into ``out_dir``; return their paths."""
+    import numpy as np
+
+    from gear_ros import plots
+    paths = []
+    for key, xlabel, stem, xscale in (
+            ('noise', 'sensor noise RMS [um]', 'reduction_vs_noise', 'symlog'),
+            ('bandwidth', 'actuator bandwidth [Hz] (0 = ideal)', 'reduction_vs_bandwidth',
+             'symlog')):
+        t = result[key]
+        xs = t[next(k for k in t if k.endswith(('_um', '_hz')))]
+        fig, ax = plots.new_figure()
+        ax.errorbar(xs, t['reduction'], yerr=t['reduction_ci95'], marker='o', capsize=3)
+        ax.axhline(result['open']['reduction_ideal'], color='grey', ls='--', label='ideal loop')
+        ax.set_xscale(xscale, linthresh=min(x for x in xs if x > 0))
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel('amplitude reduction 1 - A / A_open')
+        ax.grid(alpha=0.3)
+        ax.legend()
+        paths.append(out_dir / f'{stem}.png')
+        plots.save(fig, paths[-1])
+    d = result['delay']
+    fig, (ax1, ax2) = plots.plt.subplots(1, 2, figsize=(11.0, 4.5))
+    for i, dm in enumerate(d['delay_ms']):
+        ax1.plot(d['tau_d_T'], d['amplitude'][i], marker='.', label=f'{dm:g} ms')
+    ax1.set_xlabel('tau_d [T]')
+    ax1.set_ylabel('steady amplitude A')
+    ax1.legend(title='sensor delay', fontsize=7)
+    ax1.grid(alpha=0.3)
+    ax2.plot(d['delay_T'], d['best_tau_d_T'], marker='o', label='best tau_d')
+    ax2.plot(d['delay_T'], [d['best_tau_d_T'][0] - x for x in d['delay_T']], ls='--',
+             label='best(0) - delay')
+    ax2.set_xlabel('sensor delay [T]')
+    ax2.set_ylabel('best tau_d [T]')
+    ax2.legend()
+    ax2.grid(alpha=0.3)
+    paths.append(out_dir / 'best_tau_d_vs_delay.png')
+    plots.save(fig, paths[-1])
+    fig, ax = plots.new_figure()
+    for name, m in result['monte_carlo'].items():
+        a = np.asarray(m['amplitude'])
+        ax.hist(a[np.isfinite(a)], bins=20, alpha=0.5,
+                label=f'{name}: {m["mean"]:.4f} +- {m["ci95"]:.4f} (95 %)')
+    ax.axvline(result['open']['controlled_ideal'], color='k', ls='--', label='ideal loop')
+    ax.set_xlabel('steady amplitude A')
+    ax.set_ylabel('seeds')
+    ax.legend(fontsize=8)
+    paths.append(out_dir / 'monte_carlo.png')
+    plots.save(fig, paths[-1])
+    return paths

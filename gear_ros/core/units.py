@@ -26,7 +26,7 @@ defaults, 20 mm face width, steel, ``omega_n`` ~ 1.1e4 rad/s: ``dt = 0.01`` at 1
 from dataclasses import dataclass, replace
 import math
 
-from gear_ros.core.params import _check_fields, _p
+from gear_ros.core.params import check_fields, param
 
 STEEL_DENSITY = 7850.0            # kg/m^3 (structural steel, EN 10025 nominal)
 PRESSURE_ANGLE_DEG = 20.0         # standard involute pressure angle (ISO 53)
@@ -40,27 +40,27 @@ class GearData:
     ``I1``/``I2`` > 0 override the inertias computed from the discs.
     """
 
-    z1: int = _p(21, 'Pinion teeth (study)', 'teeth', (1, 1000))
-    z2: int = _p(40, 'Gear teeth (study)', 'teeth', (1, 1000))
-    rb1: float = _p(41.68e-3, 'Pinion base circle radius (study)', 'm', (1e-4, 10.0))
-    rb2: float = _p(79.39e-3, 'Gear base circle radius (study)', 'm', (1e-4, 10.0))
-    k0: float = _p(5.5e7, 'Mean mesh stiffness (study)', 'N/m', (1.0, 1e12))
-    backlash: float = _p(0.03e-3, 'Backlash b (study): the length scale', 'm', (1e-9, 1.0))
-    face_width: float = _p(20e-3, 'Face width (assumed: the study gives none)', 'm',
-                           (1e-4, 10.0))
-    density: float = _p(STEEL_DENSITY, 'Density of both wheels (assumed steel)', 'kg/m^3',
-                        (1.0, 1e5))
-    pressure_angle_deg: float = _p(PRESSURE_ANGLE_DEG, 'Pressure angle (pitch = rb / cos)',
-                                   'deg', (5.0, 45.0))
-    I1: float = _p(0.0, 'Pinion inertia (0 = solid disc from face width and density)',
-                   'kg m^2', (0.0, 1e6))
-    I2: float = _p(0.0, 'Gear inertia (0 = solid disc from face width and density)', 'kg m^2',
-                   (0.0, 1e6))
+    z1: int = param(21, 'Pinion teeth (study)', 'teeth', (1, 1000))
+    z2: int = param(40, 'Gear teeth (study)', 'teeth', (1, 1000))
+    rb1: float = param(41.68e-3, 'Pinion base circle radius (study)', 'm', (1e-4, 10.0))
+    rb2: float = param(79.39e-3, 'Gear base circle radius (study)', 'm', (1e-4, 10.0))
+    k0: float = param(5.5e7, 'Mean mesh stiffness (study)', 'N/m', (1.0, 1e12))
+    backlash: float = param(0.03e-3, 'Backlash b (study): the length scale', 'm', (1e-9, 1.0))
+    face_width: float = param(20e-3, 'Face width (assumed: the study gives none)', 'm',
+                              (1e-4, 10.0))
+    density: float = param(STEEL_DENSITY, 'Density of both wheels (assumed steel)', 'kg/m^3',
+                           (1.0, 1e5))
+    pressure_angle_deg: float = param(PRESSURE_ANGLE_DEG, 'Pressure angle (pitch = rb / cos)',
+                                      'deg', (5.0, 45.0))
+    I1: float = param(0.0, 'Pinion inertia (0 = solid disc from face width and density)',
+                      'kg m^2', (0.0, 1e6))
+    I2: float = param(0.0, 'Gear inertia (0 = solid disc from face width and density)', 'kg m^2',
+                      (0.0, 1e6))
 
 
 def validate_gear(g):
     """Return every problem with ``g`` in words; empty means valid."""
-    return _check_fields(g)
+    return check_fields(g)
 
 
 def disc_inertia(radius, face_width, density):
@@ -158,61 +158,3 @@ class GearUnits:
 
 
 DEFAULT_UNITS = GearUnits.from_gear()
-
-
-def sensor_from_physical(units=DEFAULT_UNITS, *, noise_rms_um=0.0, noise_density_um_rthz=0.0,
-                         bias_um=0.0, bias_walk_um_rts=0.0, resolution_um=0.0, rate_hz=0.0,
-                         filter_order=0, cutoff_hz=0.0, filter_damping=1.0 / math.sqrt(2.0),
-                         delay_ms=0.0, dropout=0.0, derive_velocity=False,
-                         derive_cutoff_hz=0.0, v_noise_rms_mm_s=0.0, v_bias_mm_s=0.0,
-                         v_resolution_mm_s=0.0):
-    """
-    Return :class:`gear_ros.loop.sensor.SensorParams` from a spec in physical units.
-
-    Displacements in um (``noise_density_um_rthz`` in um/sqrt(Hz), ``bias_walk_um_rts`` in
-    um/sqrt(s)), velocities in mm/s, frequencies and rates in Hz, delays in ms.
-    """
-    from gear_ros.loop.sensor import SensorParams
-    u = units
-    v_scale = u.length * u.omega_n * 1e3          # mm/s per dimensionless velocity
-    return SensorParams(
-        noise_rms=u.from_um(noise_rms_um),
-        # sigma^2 = nd^2 fs / 2: physical fs = rate * omega_n, so nd scales by sqrt(omega_n)
-        noise_density=u.from_um(noise_density_um_rthz) * math.sqrt(u.omega_n),
-        bias=u.from_um(bias_um),
-        bias_walk=u.from_um(bias_walk_um_rts) * math.sqrt(u.time),
-        resolution=u.from_um(resolution_um), rate=u.rate_from_hz(rate_hz),
-        filter_order=int(filter_order), cutoff=u.from_hz(cutoff_hz),
-        filter_damping=filter_damping, delay=u.from_ms(delay_ms), dropout=dropout,
-        derive_velocity=bool(derive_velocity), derive_cutoff=u.from_hz(derive_cutoff_hz),
-        v_noise_rms=v_noise_rms_mm_s / v_scale, v_bias=v_bias_mm_s / v_scale,
-        v_resolution=v_resolution_mm_s / v_scale)
-
-
-def actuator_from_physical(units=DEFAULT_UNITS, *, dead_time_ms=0.0, u_max_n=0.0,
-                           slew_n_per_s=0.0, bw_alpha=0.0, bw_beta_per_n=0.0,
-                           bw_gamma_per_n=0.0, order=0, bandwidth_hz=0.0,
-                           damping=1.0 / math.sqrt(2.0), stroke_um=0.0,
-                           stiffness_n_per_um=0.0):
-    """
-    Return :class:`gear_ros.loop.actuator.ActuatorParams` from a spec in physical units.
-
-    Forces in N, slew in N/s, Bouc-Wen ``beta``/``gamma`` in 1/N, bandwidth in Hz, dead time
-    in ms, stroke in um, stiffness in N/um.
-    """
-    from gear_ros.loop.actuator import ActuatorParams
-    u = units
-    k0 = u.force / u.length                        # N/m: the mesh stiffness
-    return ActuatorParams(
-        dead_time=u.from_ms(dead_time_ms), u_max=u.from_newton(u_max_n),
-        slew_rate=slew_n_per_s / u.force * u.time, bw_alpha=bw_alpha,
-        bw_beta=bw_beta_per_n * u.force, bw_gamma=bw_gamma_per_n * u.force, order=int(order),
-        bandwidth=u.from_hz(bandwidth_hz), damping=damping, stroke=u.from_um(stroke_um),
-        stiffness=stiffness_n_per_um * 1e6 / k0)
-
-
-def load_from_physical(units=DEFAULT_UNITS, *, sigma_n=0.0, tau_c_ms=1.0, kf2=0.0, kf3=0.0):
-    """Return :class:`gear_ros.loop.load.LoadParams` from a load RMS in N and tau_c in ms."""
-    from gear_ros.loop.load import LoadParams
-    return LoadParams(sigma=units.from_newton(sigma_n), tau_c=units.from_ms(tau_c_ms), kf2=kf2,
-                      kf3=kf3)

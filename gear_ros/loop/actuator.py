@@ -23,7 +23,7 @@ random. Units: force in ``k0 b`` (the plant's dimensionless force), time in ``1 
 from dataclasses import dataclass
 import math
 
-from gear_ros.core.params import _check_fields, _p, TIME
+from gear_ros.core.params import check_fields, param, TIME
 from gear_ros.loop.sensor import _check_read_only, ANGULAR, delay_steps, LENGTH, lowpass_ss
 from numba import njit
 import numpy as np
@@ -38,23 +38,23 @@ STIFFNESS = 'k0 (mesh stiffness units)'
 class ActuatorParams:
     """Force actuator between the controller and the plant; ideal defaults."""
 
-    dead_time: float = _p(0.0, 'Dead time (rounded to whole steps)', TIME, (0.0, 100.0), True)
-    u_max: float = _p(0.0, 'Command saturation |u| <= u_max (0 = none)', FORCE, (0.0, 100.0))
-    slew_rate: float = _p(0.0, 'Slew-rate limit on the command (0 = none)', SLEW, (0.0, 1e6))
-    bw_alpha: float = _p(0.0, 'Bouc-Wen hysteresis gain alpha (0 = no hysteresis)',
-                         bounds=(0.0, 1.0))
-    bw_beta: float = _p(0.0, 'Bouc-Wen beta (loop shape; beta > |gamma|)', INV_FORCE,
-                        (0.0, 1e6))
-    bw_gamma: float = _p(0.0, 'Bouc-Wen gamma (loop shape)', INV_FORCE, (-1e6, 1e6))
-    order: int = _p(0, 'Bandwidth low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
-                    read_only=True)
-    bandwidth: float = _p(0.0, 'Bandwidth (corner frequency) of the force response', ANGULAR,
-                          (0.0, 1e5))
-    damping: float = _p(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 response',
-                        bounds=(0.05, 5.0))
-    stroke: float = _p(0.0, 'Free stroke (0 = no stroke limit)', LENGTH, (0.0, 1e3))
-    stiffness: float = _p(0.0, 'Actuator stiffness (blocked force = stiffness * stroke)',
-                          STIFFNESS, (0.0, 1e3))
+    dead_time: float = param(0.0, 'Dead time (rounded to whole steps)', TIME, (0.0, 100.0), True)
+    u_max: float = param(0.0, 'Command saturation |u| <= u_max (0 = none)', FORCE, (0.0, 100.0))
+    slew_rate: float = param(0.0, 'Slew-rate limit on the command (0 = none)', SLEW, (0.0, 1e6))
+    bw_alpha: float = param(0.0, 'Bouc-Wen hysteresis gain alpha (0 = no hysteresis)',
+                            bounds=(0.0, 1.0))
+    bw_beta: float = param(0.0, 'Bouc-Wen beta (loop shape; beta > |gamma|)', INV_FORCE,
+                           (0.0, 1e6))
+    bw_gamma: float = param(0.0, 'Bouc-Wen gamma (loop shape)', INV_FORCE, (-1e6, 1e6))
+    order: int = param(0, 'Bandwidth low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
+                       read_only=True)
+    bandwidth: float = param(0.0, 'Bandwidth (corner frequency) of the force response', ANGULAR,
+                             (0.0, 1e5))
+    damping: float = param(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 response',
+                           bounds=(0.05, 5.0))
+    stroke: float = param(0.0, 'Free stroke (0 = no stroke limit)', LENGTH, (0.0, 1e3))
+    stiffness: float = param(0.0, 'Actuator stiffness (blocked force = stiffness * stroke)',
+                             STIFFNESS, (0.0, 1e3))
 
 
 IDEAL_ACTUATOR = ActuatorParams()
@@ -62,7 +62,7 @@ IDEAL_ACTUATOR = ActuatorParams()
 
 def validate_actuator(p, dt):
     """Return every problem with ``p`` at plant step ``dt`` in words; empty means valid."""
-    errors = _check_fields(p)
+    errors = check_fields(p)
     if errors:
         return errors
     if p.order not in (0, 1, 2) or isinstance(p.order, bool):

@@ -18,7 +18,7 @@ by the Chebyshev identities in :func:`gear_ros.core.dde._accel`.
 from dataclasses import dataclass
 import math
 
-from gear_ros.core.params import _check_fields, _p, TIME
+from gear_ros.core.params import check_fields, param, TIME
 from gear_ros.loop.actuator import FORCE
 from gear_ros.loop.rng import LOAD, normals
 from gear_ros.loop.sensor import _check_read_only
@@ -30,14 +30,14 @@ import numpy as np
 class LoadParams:
     """Random load fluctuation and mesh-stiffness harmonics; ideal defaults (none)."""
 
-    sigma: float = _p(0.0, 'Standard deviation of the random load (OU, stationary)', FORCE,
-                      (0.0, 10.0))
-    tau_c: float = _p(1.0, 'Correlation time of the random load (0 = white per step)', TIME,
-                      (0.0, 1e6))
-    kf2: float = _p(0.0, 'Mesh stiffness 2nd harmonic amplitude (cos 2 w t)', bounds=(-0.5, 0.5),
-                    read_only=True)
-    kf3: float = _p(0.0, 'Mesh stiffness 3rd harmonic amplitude (cos 3 w t)', bounds=(-0.5, 0.5),
-                    read_only=True)
+    sigma: float = param(0.0, 'Standard deviation of the random load (OU, stationary)', FORCE,
+                         (0.0, 10.0))
+    tau_c: float = param(1.0, 'Correlation time of the random load (0 = white per step)', TIME,
+                         (0.0, 1e6))
+    kf2: float = param(0.0, 'Mesh stiffness 2nd harmonic amplitude (cos 2 w t)',
+                       bounds=(-0.5, 0.5), read_only=True)
+    kf3: float = param(0.0, 'Mesh stiffness 3rd harmonic amplitude (cos 3 w t)',
+                       bounds=(-0.5, 0.5), read_only=True)
 
 
 IDEAL_LOAD = LoadParams()
@@ -45,7 +45,7 @@ IDEAL_LOAD = LoadParams()
 
 def validate_load(p, kf=0.0):
     """Return every problem with ``p`` in words (``kf``: the plant's fundamental)."""
-    errors = _check_fields(p)
+    errors = check_fields(p)
     if errors:
         return errors
     if abs(kf) + abs(p.kf2) + abs(p.kf3) >= 1.0:

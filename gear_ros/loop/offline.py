@@ -24,7 +24,7 @@ import math
 from gear_ros.core.dde import (_check, _feedback, _phase, _plan, _rk4, as_tuple, EXTERNAL, pack,
                                RUNNING)
 from gear_ros.core.history import buf_push, capacity_for, grid_tap, tap_v, tap_x
-from gear_ros.core.params import _check_fields, _p, NO_CONTROL
+from gear_ros.core.params import check_fields, NO_CONTROL, param
 from gear_ros.loop.actuator import (actuator_state, actuator_step, ActuatorChain,
                                     as_actuator_tuple, IDEAL_ACTUATOR, pack_actuator)
 from gear_ros.loop.load import (IDEAL_LOAD, load_state, load_step, LoadChain, pack_load,
@@ -39,13 +39,13 @@ import numpy as np
 class ChainSeed:
     """The seed of every draw of the chains (a ROS parameter ``seed``; read-only)."""
 
-    seed: int = _p(0, 'Seed of every random draw: draw = f(seed, stream, step)',
-                   bounds=(0, 2 ** 63 - 1), read_only=True)
+    seed: int = param(0, 'Seed of every random draw: draw = f(seed, stream, step)',
+                      bounds=(0, 2 ** 63 - 1), read_only=True)
 
 
 def validate_seed(p):
     """Return every problem with ``p`` in words; empty means valid."""
-    errors = _check_fields(p)
+    errors = check_fields(p)
     if not errors and not isinstance(p.seed, int):
         errors.append(f'seed must be a whole number, got {p.seed!r}')
     return errors

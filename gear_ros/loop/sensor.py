@@ -29,7 +29,7 @@ Units are the plant's dimensionless ones: displacement in backlash units ``b``, 
 from dataclasses import dataclass
 import math
 
-from gear_ros.core.params import _check_fields, _p, TIME
+from gear_ros.core.params import check_fields, param, TIME
 from gear_ros.loop.rng import box_muller, SENSOR, uniforms
 from numba import njit
 import numpy as np
@@ -57,38 +57,38 @@ class SensorParams:
 
     """
 
-    noise_rms: float = _p(0.0, 'Displacement noise RMS per sample', LENGTH, (0.0, 10.0))
-    noise_density: float = _p(0.0, 'Displacement noise density (white, over rate / 2)',
-                              DENSITY, (0.0, 10.0))
-    bias: float = _p(0.0, 'Displacement bias at t = 0', LENGTH, (-10.0, 10.0))
-    bias_walk: float = _p(0.0, 'Displacement bias random walk intensity', WALK, (0.0, 10.0))
-    resolution: float = _p(0.0, 'Displacement quantisation step (0 = none)', LENGTH,
-                           (0.0, 10.0))
-    rate: float = _p(0.0, 'Sample rate (0 = every plant step; at most 1 / dt)', RATE,
-                     (0.0, 1e4), True)
-    filter_order: int = _p(0, 'Anti-alias low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
-                           read_only=True)
-    cutoff: float = _p(0.0, 'Anti-alias cutoff (corner) frequency', ANGULAR, (0.0, 1e5))
-    filter_damping: float = _p(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 low-pass '
-                               '(0.7071: Butterworth)', bounds=(0.05, 5.0))
-    delay: float = _p(0.0, 'Transport delay (rounded to whole steps)', TIME, (0.0, 100.0),
-                      True)
-    dropout: float = _p(0.0, 'Probability that a sample is lost (the last one is held)',
-                        bounds=(0.0, 0.99))
-    derive_velocity: bool = _p(False, 'Velocity derived from the displacement samples (true) '
-                               'or measured (false)', read_only=True)
-    derive_cutoff: float = _p(0.0, 'Low-pass cutoff on the derived velocity (0 = none)',
-                              ANGULAR, (0.0, 1e5))
-    v_noise_rms: float = _p(0.0, 'Velocity noise RMS per sample (measured velocity)', VELOCITY,
-                            (0.0, 10.0))
-    v_noise_density: float = _p(0.0, 'Velocity noise density (measured velocity)', DENSITY_V,
+    noise_rms: float = param(0.0, 'Displacement noise RMS per sample', LENGTH, (0.0, 10.0))
+    noise_density: float = param(0.0, 'Displacement noise density (white, over rate / 2)',
+                                 DENSITY, (0.0, 10.0))
+    bias: float = param(0.0, 'Displacement bias at t = 0', LENGTH, (-10.0, 10.0))
+    bias_walk: float = param(0.0, 'Displacement bias random walk intensity', WALK, (0.0, 10.0))
+    resolution: float = param(0.0, 'Displacement quantisation step (0 = none)', LENGTH,
+                              (0.0, 10.0))
+    rate: float = param(0.0, 'Sample rate (0 = every plant step; at most 1 / dt)', RATE,
+                        (0.0, 1e4), True)
+    filter_order: int = param(0, 'Anti-alias low-pass order: 0 (none), 1 or 2', bounds=(0, 2),
+                              read_only=True)
+    cutoff: float = param(0.0, 'Anti-alias cutoff (corner) frequency', ANGULAR, (0.0, 1e5))
+    filter_damping: float = param(1.0 / math.sqrt(2.0), 'Damping ratio of the order-2 low-pass '
+                                  '(0.7071: Butterworth)', bounds=(0.05, 5.0))
+    delay: float = param(0.0, 'Transport delay (rounded to whole steps)', TIME, (0.0, 100.0),
+                         True)
+    dropout: float = param(0.0, 'Probability that a sample is lost (the last one is held)',
+                           bounds=(0.0, 0.99))
+    derive_velocity: bool = param(False, 'Velocity derived from the displacement samples (true) '
+                                  'or measured (false)', read_only=True)
+    derive_cutoff: float = param(0.0, 'Low-pass cutoff on the derived velocity (0 = none)',
+                                 ANGULAR, (0.0, 1e5))
+    v_noise_rms: float = param(0.0, 'Velocity noise RMS per sample (measured velocity)', VELOCITY,
+                               (0.0, 10.0))
+    v_noise_density: float = param(0.0, 'Velocity noise density (measured velocity)', DENSITY_V,
+                                   (0.0, 10.0))
+    v_bias: float = param(0.0, 'Velocity bias at t = 0 (measured velocity)', VELOCITY,
+                          (-10.0, 10.0))
+    v_bias_walk: float = param(0.0, 'Velocity bias random walk (measured velocity)', WALK_V,
+                               (0.0, 10.0))
+    v_resolution: float = param(0.0, 'Velocity quantisation step (0 = none)', VELOCITY,
                                 (0.0, 10.0))
-    v_bias: float = _p(0.0, 'Velocity bias at t = 0 (measured velocity)', VELOCITY,
-                       (-10.0, 10.0))
-    v_bias_walk: float = _p(0.0, 'Velocity bias random walk (measured velocity)', WALK_V,
-                            (0.0, 10.0))
-    v_resolution: float = _p(0.0, 'Velocity quantisation step (0 = none)', VELOCITY,
-                             (0.0, 10.0))
 
 
 IDEAL_SENSOR = SensorParams()
@@ -110,7 +110,7 @@ def delay_steps(delay, dt):
 
 def validate_sensor(p, dt):
     """Return every problem with ``p`` at plant step ``dt`` in words; empty means valid."""
-    errors = _check_fields(p)
+    errors = check_fields(p)
     if errors:
         return errors
     if p.filter_order not in (0, 1, 2) or isinstance(p.filter_order, bool):

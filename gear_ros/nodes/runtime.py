@@ -112,10 +112,10 @@ def run(make_node, args=None, name='node', executor_kind=None, done=None, on_exi
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
-    rosenv.apply_defaults()
     try:
+        rosenv.apply_defaults()
         rosenv.apply_cpu_pinning()
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         sys.stderr.write(error_line(name, exc) + '\n')
         return 2
     with StopSignals() as stop:

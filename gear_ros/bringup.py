@@ -7,7 +7,8 @@ config/NAME.yaml``), on a private ``ROS_DOMAIN_ID`` with discovery kept on this 
 (:mod:`gear_ros.rosenv`). :meth:`Bringup.stop` ends them in order (plant and controller first,
 then the recorder and bridge so their files are complete): SIGINT, then SIGTERM, then SIGKILL
 after timeouts. The children get their own session, so a terminal Ctrl-C reaches only this
-process, which then stops them in that order.
+process, which then stops them in that order (``gear-ros bringup`` turns SIGINT, SIGTERM and
+SIGHUP into that stop, :mod:`gear_ros.cli.bringup`).
 
 :class:`RosClient` talks to the running nodes the way ``ros2 param set`` and ``ros2 topic echo``
 would: the standard ``/<node>/set_parameters`` service and plain subscriptions. This module
@@ -160,14 +161,19 @@ class Bringup:
         """Return ``{name: True while running}``."""
         return {name: p.poll() is None for name, p in self.processes.items()}
 
-    def wait(self, duration=None, poll=0.1):
-        """Wait ``duration`` s (None: forever) or until a process exits; return its name."""
+    def wait(self, duration=None, poll=0.1, stop=None):
+        """
+        Wait ``duration`` s (None: forever) or until a process exits; return its name.
+
+        Returns None after ``duration`` or as soon as ``stop`` (e.g. a
+        :class:`gear_ros.nodes.runtime.StopSignals`) is true.
+        """
         end = None if duration is None else time.monotonic() + duration
-        while end is None or time.monotonic() < end:
+        while (end is None or time.monotonic() < end) and not stop:
             for name, p in self.processes.items():
                 if p.poll() is not None:
                     return name
-            time.sleep(poll)
+            time.sleep(poll if end is None else max(0.0, min(poll, end - time.monotonic())))
         return None
 
     def kill(self, name, sig=signal.SIGKILL):

@@ -10,7 +10,8 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 os.environ.setdefault('RERUN_LOG_TIME', '0')
 
 # Not collected where rclpy is missing (test_core_no_ros.py must be: it matters there most).
-ROS_TESTS = ['test_*_node.py', 'test_ros2cli_ros.py', 'test_ros2cli_gear_ros.py', 'test_*launch*.py']
+ROS_TESTS = ['test_*_node.py', 'test_ros2cli_ros.py', 'test_ros2cli_gear_ros.py',
+             'test_*launch*.py']
 collect_ignore_glob = [] if importlib.util.find_spec('rclpy') else ROS_TESTS
 
 

@@ -2,8 +2,15 @@
 ``gear-ros bringup``: run the plant and controller processes (and a recorder, a Rerun bridge).
 
 The processes get a private ``ROS_DOMAIN_ID`` (printed; the user's own if set) with discovery
-kept on this host. Ctrl-C (or ``--duration``) stops them in order: plant and controller first,
-then recorder and bridge so that their files are complete. ROS-free until :func:`run`.
+kept on this host. SIGINT, SIGTERM or SIGHUP (Ctrl-C, ``kill PID``, ``kill -- -PGID``, a closed
+terminal) or ``--duration`` stops them in order: plant and controller first, then recorder and
+bridge so that their files are complete; the bring-up exits 0. The stop signals only set a flag
+(:class:`gear_ros.nodes.runtime.StopSignals`), installed even where the shell started this
+process with SIGINT ignored (``cmd &`` in a script: ``kill -INT PID`` used to do nothing), and
+kept through the shutdown, so a second signal cannot cut it short. The children run in
+sessions of their own: a signal to this process's group reaches this process only, which then
+stops them in order. A child that exits on its own takes the bring-up down: one line naming it
+and its exit code, the others stopped in order, exit code 1. ROS-free until :func:`run`.
 """
 import math
 from pathlib import Path
@@ -38,16 +45,23 @@ def add_arguments(parser):
 
 
 def _check_output(path, suffix, option):
+    from gear_ros.outputs import check_output
     if path is None:
         return None
-    out = Path(path)
-    if out.suffix != suffix:
-        raise UsageError(f'{option} {path}: the file name must end in {suffix}')
-    if out.exists():
-        raise UsageError(f'{option} {path}: exists already (remove it or choose another name)')
-    if not out.parent.is_dir():
-        raise UsageError(f'{option} {path}: directory {out.parent} does not exist')
-    return out
+    try:
+        return check_output(path, option, suffix)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _check_log_dir(path):
+    from gear_ros.outputs import check_directory
+    if path is None:
+        return None
+    try:
+        return check_directory(path, '--log-dir')
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def check(args):
@@ -68,6 +82,7 @@ def check(args):
     _check_output(args.rerun, '.rrd', '--rerun')
     if args.record and args.rerun and Path(args.record).resolve() == Path(args.rerun).resolve():
         raise UsageError('--record and --rerun must be different files')
+    _check_log_dir(args.log_dir)
     loop_cpus(args)
     return path
 
@@ -85,31 +100,44 @@ def loop_cpus(args):
     return value
 
 
+def describe_exit(code):
+    """Return ``'code N'``, with the signal's name for a negative (killed) code."""
+    import signal
+    if code is not None and code < 0:
+        try:
+            return f'code {code} (killed by {signal.Signals(-code).name})'
+        except ValueError:
+            pass
+    return f'code {code}'
+
+
 def run(args):
-    """Start the processes; wait for Ctrl-C, ``--duration`` or a process exiting."""
+    """Start the processes; wait for a stop signal, ``--duration`` or a process exiting."""
     path = check(args)
     from gear_ros.bringup import Bringup
+    from gear_ros.nodes.runtime import StopSignals
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
                    rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args))
     exited = None
-    try:
-        loop.start()
-        pids = ', '.join(f'{n} {p.pid}' for n, p in loop.processes.items())
-        print(f'gear-ros bringup: scenario {path.stem}, mode {args.mode}, ROS_DOMAIN_ID='
-              f'{loop.domain_id} ({pids}); Ctrl-C stops', flush=True)
-        exited = loop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        codes = loop.stop()
+    with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
+        try:
+            loop.start()
+            pids = ', '.join(f'{n} {p.pid}' for n, p in loop.processes.items())
+            print(f'gear-ros bringup: scenario {path.stem}, mode {args.mode}, ROS_DOMAIN_ID='
+                  f'{loop.domain_id} ({pids}); Ctrl-C stops', flush=True)
+            exited = loop.wait(args.duration, stop=stop)
+            if exited is not None:
+                code = loop.processes[exited].poll()
+                print(f'gear-ros bringup: error: {exited} exited with {describe_exit(code)}; '
+                      'stopping the others', file=sys.stderr, flush=True)
+        finally:
+            codes = loop.stop()
     if exited is not None:
-        print(f'gear-ros bringup: {exited} exited with code {codes.get(exited)}',
-              file=sys.stderr)
         return 1
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
     if bad:
-        print('gear-ros bringup: exit codes ' + ', '.join(f'{n} {c}' for n, c in bad.items()),
-              file=sys.stderr)
+        print('gear-ros bringup: error: exit codes '
+              + ', '.join(f'{n} {describe_exit(c)}' for n, c in bad.items()), file=sys.stderr)
         return 1
     for out in (args.record, args.rerun):
         if out:

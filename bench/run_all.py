@@ -2,7 +2,8 @@
 Run every ``bench/bench_*.py`` in turn, each in its own process, and print its tables.
 
 Extra arguments are passed to every script (e.g. ``--repeats 3``). Exit status 1 if any
-script failed; the others still run.
+script failed; the others still run. Long scripts (:data:`LONG`: the 30-minute soak) run only
+with ``--long`` (not passed on).
 """
 import os
 from pathlib import Path
@@ -10,10 +11,15 @@ import subprocess
 import sys
 import time
 
+LONG = ('bench_soak.py',)      # optional: minutes to hours
+
 
 def main(argv=None):
-    args = sys.argv[1:] if argv is None else argv
-    scripts = sorted(Path(__file__).resolve().parent.glob('bench_*.py'))
+    args = list(sys.argv[1:] if argv is None else argv)
+    long = '--long' in args
+    args = [a for a in args if a != '--long']
+    scripts = sorted(p for p in Path(__file__).resolve().parent.glob('bench_*.py')
+                     if long or p.name not in LONG)
     failed = []
     for script in scripts:
         print(f'=== {script.name}   (load average: '

@@ -155,7 +155,7 @@ def test_signal_closes_the_rrd(domain_id, tmp_path, signum):
     env = rosenv.ros_env(domain_id=domain_id)
     env['CI'] = '1'
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'gear_ros.nodes.rerun_bridge', '--save', str(path),
+        [sys.executable, '-m', 'gear_ros.nodes.rerun_bridge', '--save', str(path), '--footer',
          '--ros-args', '--log-level', 'warn'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     context = rclpy.context.Context()

@@ -47,6 +47,7 @@ _PLANT_FIELDS = frozenset(field_info(PlantParams))
 _CTRL_FIELDS = frozenset(field_info(ControllerParams))
 _SIGMA_BOUNDS = field_info(PlantParams)['sigma']['bounds']
 NS = 1_000_000_000
+MAX_CHANGE_TEXT = 4000      # characters of parameter changes queued before a sample
 
 
 def default_blueprint(window_s=60.0):
@@ -74,13 +75,20 @@ def default_blueprint(window_s=60.0):
 
 
 def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recording_id=None,
-                   blueprint=None, spawn_port=9876):
+                   blueprint=None, spawn_port=9876, footer=True):
     """
     Return a ``RecordingStream`` sending to a file, a gRPC viewer and/or a spawned viewer.
 
     ``save``: path of an ``.rrd`` file; ``connect``: a viewer URL
     (``rerun+http://127.0.0.1:9876/proxy``); ``spawn``: start a native viewer. At least one.
     Raises ``ValueError`` (one line) for a bad URL or an unwritable file.
+
+    ``footer``: end the file with Rerun's footer, a manifest of every chunk. The file sink keeps
+    that manifest in memory until the file is closed, about 1.4 kB per chunk, i.e. without
+    bound for a live recording (the bridge's ~8 chunks per 50 ms flush grew it 12-14 MB per
+    minute). ``False`` keeps the sink's memory flat: the file is still a valid stream that
+    the viewer and ``rerun.dataframe`` read, but ``rerun rrd verify`` wants the footer
+    (``rerun rrd optimize`` adds it afterwards). Offline conversions (a bounded input) keep it.
     """
     if not (save or connect or spawn):
         raise ValueError('choose a sink: save to a file, connect to a viewer URL, or spawn one')
@@ -94,7 +102,7 @@ def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recordin
         if connect:
             sinks.append(rr.GrpcSink(connect))
         if save:
-            sinks.append(rr.FileSink(str(save)))
+            sinks.append(rr.FileSink(str(save), write_footer=bool(footer)))
         rec.set_sinks(*sinks, default_blueprint=blueprint or default_blueprint())
     except (RuntimeError, OSError) as exc:
         raise ValueError(' '.join(str(exc).split())) from None
@@ -164,6 +172,12 @@ class RerunSink:
     The phase portrait, the measured amplitude and its point on the response plot are
     re-logged each ``phase_interval_s`` of sim time (``None``: once per forcing period), at
     most ``phase_max_per_batch`` times per batch (``None``: no limit; live use: 1, the newest).
+
+    Memory: what the sink keeps is bounded: the messages of one batch (flushed at
+    ``batch_size`` or after ``flush_interval_s``), the last ``phase_periods`` forcing periods of
+    samples for the phase portrait and the amplitude, and the text of the parameter changes not
+    logged yet (``MAX_CHANGE_TEXT`` characters). The recording's own memory is the sink's
+    choice (see :func:`open_recording`, ``footer``).
     """
 
     def __init__(self, rec, plant=None, ctrl=None, *, phase_periods=3.0, phase_points=1500,
@@ -254,6 +268,8 @@ class RerunSink:
             old_text, old_level = self._change
             text = old_text + ' | ' + text
             level = 'WARN' if 'WARN' in (level, old_level) else level
+            if len(text) > MAX_CHANGE_TEXT:          # a flood of changes before any sample
+                text = '... ' + text[len(text) - MAX_CHANGE_TEXT:]
         self._change = (text, level)
 
     def _emit_change(self, t_ns, wall_ns, x):

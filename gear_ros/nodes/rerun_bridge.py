@@ -2,7 +2,16 @@
 Rerun bridge node: live gear topics and parameter changes -> :class:`RerunSink`.
 
 ``ros2 run gear_ros rerun_bridge [--save FILE.rrd | --connect URL | --spawn] [--ros-args ...]``
-(default ``--save out/gear.rrd``). The file gets its footer on Ctrl-C and SIGTERM.
+(default ``--save out/gear.rrd``). The file is complete on Ctrl-C, SIGTERM and SIGHUP.
+
+Memory stays flat however long it runs: the sink keeps one batch and a few forcing periods
+(:class:`gear_ros.io.rerun_sink.RerunSink`), and the ``.rrd`` is written without Rerun's footer,
+whose chunk manifest the file sink holds in memory until the end (it grew the bridge 12 MB per
+minute, 344 to 456 MB in 9 minutes; ``bench/bench_soak.py`` measures it). The file is still a
+valid stream for the viewer and ``rerun.dataframe``; ``--footer`` writes the footer (for
+``rerun rrd verify`` or random access) at a cost of about 1.4 kB per chunk, some 10 MB per
+minute live; ``rerun rrd optimize`` adds one afterwards. Rerun warns once at start that the
+file has no footer.
 
 Spun like the plant and the controller: rclpy's ``EventsExecutor`` from the main thread
 (``GEAR_ROS_EXECUTOR=single``: the default executor), start-up objects frozen out of the garbage
@@ -98,6 +107,9 @@ def build_parser():
     parser.add_argument('--connect', metavar='URL',
                         help='stream to a viewer, e.g. rerun+http://127.0.0.1:9876/proxy')
     parser.add_argument('--spawn', action='store_true', help='start a native viewer')
+    parser.add_argument('--footer', action='store_true',
+                        help='end the .rrd with a chunk manifest (kept in memory until the end: '
+                             'about 10 MB per minute live; default off, memory stays flat)')
     parser.add_argument('--scenario', help='initial parameters until /parameter_events say '
                         'otherwise (name or YAML file; default: the study baseline)')
     return parser
@@ -123,7 +135,8 @@ def main(args=None):
         except (ValueError, OSError) as exc:
             parser.error(f'--scenario {opts.scenario}: {exc}')
     try:
-        rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn)
+        rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn,
+                             footer=opts.footer)
     except ValueError as exc:
         parser.error(str(exc))
     return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, context=context), argv,

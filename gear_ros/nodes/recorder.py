@@ -36,6 +36,10 @@ run on the steady clock, so a paused or fast ``/clock`` changes neither.
 
 The file is finished on Ctrl-C, SIGTERM and in :meth:`RecorderNode.destroy_node`; after a
 SIGKILL or power loss at most the last ``--chunk-seconds`` are lost: ``gear-ros recover``.
+A write that fails (a full disk: ENOSPC) stops the recording with one error line and exit
+code 1; the chunks written before it stay readable (``gear-ros recover`` rebuilds the index).
+The output path is checked before anything starts (:func:`gear_ros.outputs.check_output`:
+an existing file, a missing or read-only directory, an over-long name: one line, exit 2).
 """
 import argparse
 import contextlib
@@ -223,7 +227,9 @@ class RecorderNode(Node):
         except Exception as exc:  # noqa: B902 - any failure ends recording: report it
             if self.context.ok() and not self._stopping.is_set():
                 self.failure = exc
-                self.get_logger().error(f'recording stopped: {type(exc).__name__}: {exc}')
+                text = (_describe_os_error(exc) if isinstance(exc, OSError)
+                        else f'{type(exc).__name__}: {exc}')
+                self.get_logger().error(f'recording stopped: {text}')
 
     def _drain(self, sub, name, msg_type):
         """Take and write up to ``DRAIN_MAX`` queued messages of one topic; return the count."""
@@ -269,7 +275,16 @@ class RecorderNode(Node):
                     while self._drain(sub, name, msg_type) == DRAIN_MAX:
                         pass
         with self._lock:
-            self._writer.close()
+            try:
+                self._writer.close()
+            except OSError as exc:            # e.g. the disk is full: what is written stays
+                if self.failure is None:
+                    self.failure = exc
+                    self.get_logger().error(f'recording stopped: {_describe_os_error(exc)}')
+                self.get_logger().info(
+                    f'{self.output} has no summary: it ends at its last complete chunk '
+                    f'(gear-ros recover {self.output} restores the index)')
+                return
         counts = self._writer.counts
         detail = ', '.join(f'{t}: {n}' for t, n in sorted(counts.items())) or 'none'
         self.get_logger().info(
@@ -283,6 +298,13 @@ class RecorderNode(Node):
         """Finish the file, then destroy the node."""
         self.close()
         return super().destroy_node()
+
+
+def _describe_os_error(exc):
+    """Return ``'No space left on device (ENOSPC)'`` style text for an ``OSError``."""
+    import errno
+    name = errno.errorcode.get(exc.errno, '')
+    return f'{exc.strerror or exc}' + (f' ({name})' if name else '')
 
 
 def _taken_by_the_taker(msg):
@@ -317,16 +339,13 @@ def build_parser(prog='recorder'):
 
 def parse_args(argv, prog='recorder'):
     """Parse ``argv`` (no program name, no ROS arguments); exit 2 with one line if bad."""
+    from gear_ros.outputs import check_output
     parser = build_parser(prog)
     opts = parser.parse_args(argv)
-    if not opts.output.endswith('.mcap'):
-        parser.error(f'--output {opts.output}: the file name must end in .mcap')
-    from pathlib import Path
-    out = Path(opts.output)
-    if out.exists():
-        parser.error(f'--output {opts.output}: exists already (remove it or choose another name)')
-    if not out.parent.is_dir():
-        parser.error(f'--output {opts.output}: directory {out.parent} does not exist')
+    try:
+        check_output(opts.output, '--output', '.mcap')
+    except ValueError as exc:
+        parser.error(str(exc))
     if not 1 <= opts.depth <= 1_000_000:
         parser.error(f'--depth {opts.depth}: must be in [1, 1000000]')
     if not 0.0 < opts.chunk_seconds < 3600.0:

@@ -188,7 +188,19 @@ def _record(args):
     except ImportError as exc:
         return error(f'Recording needs gear_ros.nodes.recorder: {exc}')
     if folder is not None:
-        os.makedirs(folder)
+        from gear_ros.outputs import check_directory, shown
+        try:
+            if len(os.fsencode(os.path.basename(mcap_path))) > 255:
+                raise ValueError(f'-o {shown(folder)}: name too long for its file '
+                                 f'{shown(os.path.basename(mcap_path))} (limit 255 bytes)')
+            os.makedirs(folder)
+            check_directory(folder, '-o', create=False)
+        except (ValueError, OSError) as exc:
+            if os.path.isdir(folder):
+                shutil.rmtree(folder, ignore_errors=True)
+            text = str(exc) if isinstance(exc, ValueError) else (
+                f'-o {shown(folder)}: cannot create the bag folder: {exc.strerror or exc}')
+            return error(text)
     try:
         rc = recorder_node.main(['ros2 bag record'] + argv)
     except SystemExit as exc:

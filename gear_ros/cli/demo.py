@@ -19,6 +19,7 @@ from gear_ros.cli import UsageError
 from gear_ros.cli._common import positive_int
 
 NAME = 'demo'
+MAX_PERIODS = 1000          # per phase: about 15 minutes at 1 kHz, every state kept
 HELP = 'the main job: closed loop over ROS 2 (recorded), then the figures and claims report'
 
 
@@ -119,12 +120,20 @@ def run_loop(args):
 def run(args):
     """Run the verb."""
     from gear_ros.cli import claims, figures
+    from gear_ros.core import load_scenario
+    from gear_ros.outputs import check_directory
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f'cannot create {args.out}: {exc.strerror}') from None
-    if not args.rate > 0 or not math.isfinite(args.rate):
-        raise UsageError(f'--rate must be positive, got {args.rate}')
+        load_scenario(args.scenario)
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'--scenario {args.scenario}: {exc}') from None
+    if not 1.0 <= args.rate <= 20000.0:
+        raise UsageError(f'--rate {args.rate:g}: must be in [1, 20000] Hz')
+    if args.periods > MAX_PERIODS:
+        raise UsageError(f'--periods {args.periods}: the limit is {MAX_PERIODS} per phase')
+    try:
+        check_directory(args.out, '--out')
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     opened = []
     if not args.skip_loop:
         m = run_loop(args)

@@ -8,6 +8,7 @@ NAME = 'figures'
 HELP = ("write the study's figures: effects of f, kf, g1, g2, tau_d, tau_v; time histories "
         'and phase portraits for none/optimal/poor')
 COLORS = ['tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown']
+MAX_WORKERS = 64          # processes; each holds a solver and its sweep
 
 
 def add_arguments(parser):
@@ -15,7 +16,8 @@ def add_arguments(parser):
     parser.add_argument('--out', type=Path, default=Path('out/figures'),
                         help='output directory (created; default: out/figures)')
     parser.add_argument('--workers', type=int, default=None,
-                        help='processes for the sweeps (default: one per core)')
+                        help=f'processes for the sweeps, 1 to {MAX_WORKERS} (default: one per '
+                             'core)')
 
 
 def figure_specs():
@@ -46,10 +48,13 @@ def run(args):
     from gear_ros import plots
     from gear_ros.core import load_scenario, multiple_scales, solve
     from gear_ros.core.study_check import DENSE, evaluate_many
+    from gear_ros.outputs import check_directory
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f'--workers {args.workers}: expected 1 to {MAX_WORKERS} processes')
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f'cannot create {args.out}: {exc.strerror}') from None
+        check_directory(args.out, '--out')
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     specs = figure_specs()
     jobs = [(f'{stem}:{label}', p, c) for stem, _, cases in specs for label, p, c in cases]
     cases = evaluate_many(jobs, progress, args.workers)

@@ -10,18 +10,25 @@ NAME = 'response'
 HELP = ("amplitude-frequency response: the study's formula (stable solid, unstable dashed) "
         'with numeric up/down sweeps')
 COLORS = ['tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown']
+MAX_SIGMA_POINTS = 100_000     # analytic grid: about 70 kB of results per 1000 points
+MAX_NUMERIC_POINTS = 2_000     # --numeric: two time-domain runs per point
+MAX_CURVES = 50                # --vary values
 
 
-def sigma_grid(text):
-    """Parse ``START:STOP:COUNT``."""
+def sigma_grid(text, max_points=MAX_SIGMA_POINTS):
+    """Parse ``START:STOP:COUNT`` (at most ``max_points`` points)."""
+    import math
     parts = text.split(':')
     try:
         start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
     except (ValueError, IndexError):
         raise UsageError(f'--sigma expects START:STOP:COUNT, e.g. -0.3:0.3:41, got {text!r}') \
             from None
-    if len(parts) != 3 or count < 2 or not start < stop:
-        raise UsageError(f'--sigma expects START < STOP and COUNT >= 2, got {text!r}')
+    if len(parts) != 3 or count < 2 or not start < stop or not (
+            math.isfinite(start) and math.isfinite(stop)):
+        raise UsageError(f'--sigma expects finite START < STOP and COUNT >= 2, got {text!r}')
+    if count > max_points:
+        raise UsageError(f'--sigma {text}: {count} points, the limit is {max_points}')
     return np.linspace(start, stop, count)
 
 
@@ -68,11 +75,23 @@ def _nan_to_none(values):
 def run(args):
     """Run the verb."""
     sigma = sigma_grid(args.sigma)
-    if args.plot is not None and (args.plot.suffix != '.png' or not args.plot.parent.exists()):
-        raise UsageError(f'--plot must be a .png in an existing directory, got {args.plot}')
+    if args.numeric and sigma.size > MAX_NUMERIC_POINTS:
+        raise UsageError(f'--sigma {args.sigma} with --numeric: {sigma.size} points, the limit '
+                         f'is {MAX_NUMERIC_POINTS} (each point is two time-domain runs)')
+    if args.plot is not None:
+        from gear_ros.outputs import check_output
+        if args.plot.suffix != '.png' or not args.plot.parent.exists():
+            raise UsageError(f'--plot must be a .png in an existing directory, got {args.plot}')
+        try:
+            if not args.plot.exists():
+                check_output(args.plot, '--plot', '.png')
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     cases = [(None, resolve(args))]
     if args.vary:
         name, values = vary_values(args.vary)
+        if len(values) > MAX_CURVES:
+            raise UsageError(f'--vary {name}: {len(values)} values, the limit is {MAX_CURVES}')
         cases = [(f'{name}={v}', resolve(args, {name: v})) for v in values]
     curves = []
     for label, (plant, ctrl) in progress(cases, desc='response'):

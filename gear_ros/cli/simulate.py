@@ -7,6 +7,7 @@ from gear_ros.cli._common import add_scenario_arguments, params_dict, positive_i
 import numpy as np
 
 NAME = 'simulate'
+MAX_STEPS = 5_000_000       # samples kept: t, x, x', u in float64, 160 MB
 HELP = 'integrate the gear DDE for a scenario; time history, phase portrait, amplitude'
 
 
@@ -54,6 +55,14 @@ def run(args):
     from gear_ros.core import solve
     extra = {'dt': args.dt} if args.dt is not None else None
     plant, ctrl = resolve(args, extra)
+    if args.steady_periods > args.periods:
+        raise UsageError(f'--steady-periods {args.steady_periods} is more than --periods '
+                         f'{args.periods}')
+    steps = args.periods * plant.forcing_period / plant.dt
+    if steps > MAX_STEPS:
+        most = int(MAX_STEPS * plant.dt / plant.forcing_period)
+        raise UsageError(f'--periods {args.periods}: {steps:.4g} steps of dt {plant.dt:g}, the '
+                         f'limit is {MAX_STEPS} steps (here {most} periods)')
     for path in (args.out, args.plot):
         if path is not None and not path.parent.exists():
             raise UsageError(f'directory {path.parent} does not exist')

@@ -292,17 +292,65 @@ def _dump(args):
     return 0
 
 
-def parameters_from_file(path, node_name, use_wildcard=False):
-    """Return ``[rcl_interfaces/Parameter]`` for ``node_name`` from a ros2 param YAML file."""
-    from rcl_interfaces.msg import Parameter
+MAX_FILE_BYTES = 1 << 20       # a parameter file larger than 1 MiB is refused unread
+MAX_YAML_NODES = 100_000       # scalars, sequences and mappings in the document
+MAX_YAML_DEPTH = 64            # nested sequences and mappings
+
+
+def read_parameter_yaml(path):
+    """
+    Return the YAML document of a parameter file, bounded in size and in what it expands to.
+
+    Refused with a one-line ``RuntimeError``: a file over ``MAX_FILE_BYTES``, one that is not
+    UTF-8 text (a binary file), YAML aliases (``*name``: a few hundred bytes of nested aliases
+    expand to gigabytes, the "billion laughs"), more than ``MAX_YAML_NODES`` nodes, nesting
+    deeper than ``MAX_YAML_DEPTH``, or YAML that does not parse.
+    """
     try:
-        with open(path) as stream:
-            document = yaml.safe_load(stream)
+        with open(path, 'rb') as stream:
+            data = stream.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise RuntimeError(f"Cannot read parameter file '{path}': {exc.strerror}")
+    if len(data) > MAX_FILE_BYTES:
+        raise RuntimeError(f"Parameter file '{path}' is larger than the limit of "
+                           f'{MAX_FILE_BYTES} bytes')
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise RuntimeError(f"Parameter file '{path}' is not a text file (not UTF-8 at byte "
+                           f'{exc.start})')
+    if '\0' in text:
+        raise RuntimeError(f"Parameter file '{path}' is not a text file (it holds NUL bytes)")
+    try:
+        nodes = depth = 0
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                if depth > MAX_YAML_DEPTH:
+                    raise RuntimeError(f"Parameter file '{path}' is nested deeper than "
+                                       f'{MAX_YAML_DEPTH} levels')
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+            if isinstance(event, yaml.AliasEvent):
+                mark = event.start_mark
+                raise RuntimeError(f"Parameter file '{path}' uses a YAML alias (*{event.anchor}"
+                                   f', line {mark.line + 1}): aliases are not allowed')
+            if isinstance(event, (yaml.ScalarEvent, yaml.SequenceStartEvent,
+                                  yaml.MappingStartEvent)):
+                nodes += 1
+                if nodes > MAX_YAML_NODES:
+                    raise RuntimeError(f"Parameter file '{path}' has more than "
+                                       f'{MAX_YAML_NODES} YAML nodes')
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise RuntimeError(f"Parameter file '{path}' is not valid YAML: "
                            f'{str(exc).splitlines()[0]}')
+
+
+def parameters_from_file(path, node_name, use_wildcard=False):
+    """Return ``[rcl_interfaces/Parameter]`` for ``node_name`` from a ros2 param YAML file."""
+    from rcl_interfaces.msg import Parameter
+    document = read_parameter_yaml(path)
     if not isinstance(document, dict):
         raise RuntimeError(f"Parameter file '{path}' is not a valid ROS parameter file")
     keys = []

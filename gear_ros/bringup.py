@@ -73,11 +73,15 @@ class Bringup:
     inherit this process's stdout and stderr). ``controller=False`` starts no controller.
     ``loop_cpus``: CPUs for the plant and the controller (``'1'``, ``'0,1'``; None: not pinned;
     ``'auto'``: in realtime mode both on one CPU, :func:`gear_ros.rosenv.loop_cpus`).
+    ``stop_with_parent``: the children get SIGTERM if this process dies without stopping them
+    (a SIGKILL; Linux ``PR_SET_PDEATHSIG``, tied to the thread that starts them: only for a
+    process that starts them from its main thread, as ``gear-ros bringup`` does).
     """
 
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
-                 domain_id=None, log_dir=None, controller=True, loop_cpus='auto'):
+                 domain_id=None, log_dir=None, controller=True, loop_cpus='auto',
+                 stop_with_parent=False):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
         if loop_cpus == 'auto':
@@ -97,6 +101,7 @@ class Bringup:
         self._want_controller = controller
         self._domain_id = domain_id
         self._log_dir = None if log_dir is None else Path(log_dir)
+        self._stop_with_parent = stop_with_parent
         self._stack = contextlib.ExitStack()
         self.processes = {}                  # name -> Popen, in start order
         self.env = None
@@ -154,7 +159,8 @@ class Bringup:
             out = self._stack.enter_context(open(self._log_dir / f'{name}.log', 'ab'))
         self.processes[name] = subprocess.Popen(
             cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-            stdin=subprocess.DEVNULL, start_new_session=True)
+            stdin=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_stop_with_parent if self._stop_with_parent else None)
         return self.processes[name]
 
     def alive(self):
@@ -193,6 +199,13 @@ class Bringup:
                                     sigint_timeout, sigterm_timeout))
         self._stack.close()
         return codes
+
+
+def _stop_with_parent():
+    """In the child before exec: SIGTERM when the parent dies (Linux ``PR_SET_PDEATHSIG``)."""
+    import ctypes
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
 
 
 def _terminate(procs, sigint_timeout, sigterm_timeout):

@@ -112,6 +112,19 @@ def test_stop_signal_stops_every_child(tmp_path, domain_id, signum, target, igno
         stop_all(proc, pids)
 
 
+def test_children_stop_when_the_bringup_is_killed(tmp_path, domain_id):
+    proc, pids, mcap = start_bringup(tmp_path, domain_id)
+    try:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=TIMEOUT)
+        ok = wait_until(lambda: not any(running(pid) for pid in pids.values()),
+                        timeout=TIMEOUT, poll=0.2)
+        assert ok, [name for name, pid in pids.items() if running(pid)]
+        assert_finished(mcap)
+    finally:
+        stop_all(proc, pids)
+
+
 def test_a_child_dying_takes_the_bringup_down(tmp_path, domain_id):
     proc, pids, mcap = start_bringup(tmp_path, domain_id)
     try:

@@ -10,7 +10,9 @@ process with SIGINT ignored (``cmd &`` in a script: ``kill -INT PID`` used to do
 kept through the shutdown, so a second signal cannot cut it short. The children run in
 sessions of their own: a signal to this process's group reaches this process only, which then
 stops them in order. A child that exits on its own takes the bring-up down: one line naming it
-and its exit code, the others stopped in order, exit code 1. ROS-free until :func:`run`.
+and its exit code, the others stopped in order, exit code 1. If the bring-up itself is killed
+(SIGKILL), each child gets SIGTERM (``PR_SET_PDEATHSIG``) and finishes its files, in no
+particular order. ROS-free until :func:`run`.
 """
 import math
 from pathlib import Path
@@ -117,7 +119,8 @@ def run(args):
     from gear_ros.bringup import Bringup
     from gear_ros.nodes.runtime import StopSignals
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
-                   rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args))
+                   rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args),
+                   stop_with_parent=True)
     exited = None
     with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
         try:

@@ -126,7 +126,10 @@ def main(args=None):
     if save:
         if Path(save).suffix != '.rrd':
             parser.error(f'--save {save}: the file name must end in .rrd')
-        Path(save).parent.mkdir(parents=True, exist_ok=True)
+        try:
+            Path(save).parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            parser.error(f'--save {save}: cannot create its directory: {exc.strerror or exc}')
     plant = ctrl = None
     if opts.scenario:
         from gear_ros.core import load_scenario

@@ -21,9 +21,9 @@ def add_arguments(parser):
     parser.add_argument('--control', choices=('continuous', 'sampled'), default='continuous',
                         help='delayed terms at every RK stage (continuous, the ideal DDE) or '
                              'once per step and held (sampled, a digital controller)')
-    parser.add_argument('--steady-periods', type=positive_int, default=20,
-                        help='whole periods at the end used for amplitude and mean '
-                             '(default: 20)')
+    parser.add_argument('--steady-periods', type=positive_int, default=None,
+                        help='whole periods at the end used for amplitude and mean, at most '
+                             '--periods (default: 20, or --periods if fewer)')
     parser.add_argument('--out', type=Path, help='write the trajectory to .npz or .csv')
     parser.add_argument('--plot', type=Path, help='write time history + phase portrait PNG')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
@@ -55,7 +55,9 @@ def run(args):
     from gear_ros.core import solve
     extra = {'dt': args.dt} if args.dt is not None else None
     plant, ctrl = resolve(args, extra)
-    if args.steady_periods > args.periods:
+    if args.steady_periods is None:
+        args.steady_periods = min(20, args.periods)
+    elif args.steady_periods > args.periods:
         raise UsageError(f'--steady-periods {args.steady_periods} is more than --periods '
                          f'{args.periods}')
     steps = args.periods * plant.forcing_period / plant.dt

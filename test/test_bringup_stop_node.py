@@ -163,3 +163,12 @@ def test_output_paths_are_checked_up_front(tmp_path, domain_id, option, value, m
         res.stderr
     assert message in lines[0]
     assert not list(Path(tmp_path).glob('*.mcap'))
+
+
+def test_unknown_network_setting_is_one_line(domain_id):
+    res = subprocess.run([sys.executable, '-m', 'gear_ros.cli', 'bringup'], capture_output=True,
+                         text=True, timeout=120,
+                         env={**rosenv.ros_env(domain_id=domain_id), 'GEAR_ROS_NETWORK': 'lan'})
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        'gear-ros bringup: error: GEAR_ROS_NETWORK=lan: expected local or hosts']

@@ -86,6 +86,12 @@ def check(args):
         raise UsageError('--record and --rerun must be different files')
     _check_log_dir(args.log_dir)
     loop_cpus(args)
+    import os
+    from gear_ros.rosenv import network_settings
+    try:
+        network_settings(os.environ)
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc)) from None
     return path
 
 

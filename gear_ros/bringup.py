@@ -7,7 +7,8 @@ config/NAME.yaml``), on a private ``ROS_DOMAIN_ID`` with discovery kept on this 
 (:mod:`gear_ros.rosenv`). :meth:`Bringup.stop` ends them in order (plant and controller first,
 then the recorder and bridge so their files are complete): SIGINT, then SIGTERM, then SIGKILL
 after timeouts. The children get their own session, so a terminal Ctrl-C reaches only this
-process, which then stops them in that order.
+process, which then stops them in that order (``gear-ros bringup`` turns SIGINT, SIGTERM and
+SIGHUP into that stop, :mod:`gear_ros.cli.bringup`).
 
 :class:`RosClient` talks to the running nodes the way ``ros2 param set`` and ``ros2 topic echo``
 would: the standard ``/<node>/set_parameters`` service and plain subscriptions. This module
@@ -49,8 +50,15 @@ def ros_value(value):
 
 
 def node_command(name, args=(), params_file=None, params=None):
-    """Return the argv that runs node ``name`` with this Python."""
-    cmd = [sys.executable, '-m', MODULES[name], *args]
+    """
+    Return the argv that runs node ``name`` with this Python.
+
+    Through the node's console-script function (:func:`gear_ros.nodes.runtime.entry_point`), as
+    ``ros2 run`` does: its stop-signal handlers are in place before the heavy imports.
+    """
+    code = (f'import sys; sys.argv[0] = {name!r}; from gear_ros.nodes import runtime; '
+            f'sys.exit(runtime.{name}())')
+    cmd = [sys.executable, '-c', code, *args]
     ros_args = []
     if params_file is not None:
         ros_args += ['--params-file', str(params_file)]
@@ -72,11 +80,15 @@ class Bringup:
     inherit this process's stdout and stderr). ``controller=False`` starts no controller.
     ``loop_cpus``: CPUs for the plant and the controller (``'1'``, ``'0,1'``; None: not pinned;
     ``'auto'``: in realtime mode both on one CPU, :func:`gear_ros.rosenv.loop_cpus`).
+    ``stop_with_parent``: the children get SIGTERM if this process dies without stopping them
+    (a SIGKILL; Linux ``PR_SET_PDEATHSIG``, tied to the thread that starts them: only for a
+    process that starts them from its main thread, as ``gear-ros bringup`` does).
     """
 
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
-                 domain_id=None, log_dir=None, controller=True, loop_cpus='auto'):
+                 domain_id=None, log_dir=None, controller=True, loop_cpus='auto',
+                 stop_with_parent=False):
         if mode not in PLANT_MODES:
             raise ValueError(f'mode must be one of {", ".join(PLANT_MODES)}, got {mode!r}')
         if loop_cpus == 'auto':
@@ -96,6 +108,7 @@ class Bringup:
         self._want_controller = controller
         self._domain_id = domain_id
         self._log_dir = None if log_dir is None else Path(log_dir)
+        self._stop_with_parent = stop_with_parent
         self._stack = contextlib.ExitStack()
         self.processes = {}                  # name -> Popen, in start order
         self.env = None
@@ -153,21 +166,27 @@ class Bringup:
             out = self._stack.enter_context(open(self._log_dir / f'{name}.log', 'ab'))
         self.processes[name] = subprocess.Popen(
             cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-            stdin=subprocess.DEVNULL, start_new_session=True)
+            stdin=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_stop_with_parent if self._stop_with_parent else None)
         return self.processes[name]
 
     def alive(self):
         """Return ``{name: True while running}``."""
         return {name: p.poll() is None for name, p in self.processes.items()}
 
-    def wait(self, duration=None, poll=0.1):
-        """Wait ``duration`` s (None: forever) or until a process exits; return its name."""
+    def wait(self, duration=None, poll=0.1, stop=None):
+        """
+        Wait ``duration`` s (None: forever) or until a process exits; return its name.
+
+        Returns None after ``duration`` or as soon as ``stop`` (e.g. a
+        :class:`gear_ros.nodes.runtime.StopSignals`) is true.
+        """
         end = None if duration is None else time.monotonic() + duration
-        while end is None or time.monotonic() < end:
+        while (end is None or time.monotonic() < end) and not stop:
             for name, p in self.processes.items():
                 if p.poll() is not None:
                     return name
-            time.sleep(poll)
+            time.sleep(poll if end is None else max(0.0, min(poll, end - time.monotonic())))
         return None
 
     def kill(self, name, sig=signal.SIGKILL):
@@ -187,6 +206,13 @@ class Bringup:
                                     sigint_timeout, sigterm_timeout))
         self._stack.close()
         return codes
+
+
+def _stop_with_parent():
+    """In the child before exec: SIGTERM when the parent dies (Linux ``PR_SET_PDEATHSIG``)."""
+    import ctypes
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
 
 
 def _terminate(procs, sigint_timeout, sigterm_timeout):

@@ -22,7 +22,8 @@ setup(
         # colcon: <prefix>/bin is on PATH after sourcing, lib/gear_ros is not (scripts/gear-ros).
         ('bin', ['scripts/gear-ros']),
         (os.path.join('share', package_name, 'launch'), glob.glob('launch/*_launch.py')),
-        (os.path.join('share', package_name, 'config'), glob.glob('config/*.yaml')),
+        (os.path.join('share', package_name, 'config'),
+         glob.glob('config/*.yaml') + glob.glob('config/*.xml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -90,12 +90,7 @@ def test_replay_values_order_timing_and_clock(ros_context, tmp_path):
     assert [v for _, v, _ in sink.state] == [0.1 * i for i in range(N)]
     assert [v for _, _, v in sink.state] == [float(i) for i in range(N)]
     assert [v for _, v in sink.te] == [0.1 * i for i in range(N)]
-    span = sink.state[-1][0] - sink.state[0][0]
-    assert 0.85 * (N - 1) * STEP / 1e9 <= span <= (N - 1) * STEP / 1e9 + 1.5, span
-    gaps = [b[0] - a[0] for a, b in zip(sink.state, sink.state[1:])]
-    assert sorted(gaps)[len(gaps) // 2] == pytest.approx(STEP / 1e9, abs=0.01)    # median
-    assert len(sink.clock) >= 20                           # ~1.2 s at 40 Hz
-    assert sink.clock == sorted(sink.clock)
+    assert len(sink.clock) >= 1 and sink.clock == sorted(sink.clock)
     assert T0 <= sink.clock[0] and sink.clock[-1] <= T0 + (N - 1) * STEP
     assert rep.published == {'/gear/state': N, '/gear/transmission_error': N}
 
@@ -112,9 +107,6 @@ def test_replay_bag_clock_faster_from_offset(ros_context, tmp_path):
         rep.destroy_node()
         sink.node.destroy_node()
     assert [v for _, v, _ in sink.state] == [0.1 * i for i in range(first, N)]
-    span = sink.state[-1][0] - sink.state[0][0]
-    expected = (N - 1 - first) * STEP / 1e9 / 2.0          # rate 2
-    assert 0.85 * expected <= span <= expected + 1.0, span
     assert sink.clock and set(sink.clock) <= {(1000 + i) * 1_000_000_000 for i in range(first, N)}
     assert rep.clock_count == 0
 
@@ -208,3 +200,36 @@ def test_gear_ros_replay_verb(ros_context, domain_id, tmp_path):
     assert 'replay done: /gear/state: 60' in log
     assert [v for _, v, _ in sink.state] == [0.1 * i for i in range(N)]
     assert sink.clock                                   # generated from log time
+
+
+@pytest.mark.parametrize('rate, start, first', [(1.0, 0.0, 0), (2.0, 0.6, 30)])
+def test_playback_is_paced_by_log_time_exactly(ros_context, tmp_path, rate, start, first):
+    # Pacing on a fake clock: every message goes out at its log time / rate after the start,
+    # and the generated /clock ticks at 40 Hz of log time, never ahead of the data.
+    from gear_ros.loop import FakeClock
+    path = _bag(tmp_path / 'p.mcap')
+    clock = FakeClock()
+    rep = ReplayerNode(str(path), rate=rate, start=start, clock=clock, context=ros_context)
+    sent, ticks = [], []
+    try:
+        for topic in rep.replayed_topics:
+            rep.publisher(topic).publish = lambda data, topic=topic: sent.append(
+                (clock.now(), topic))
+        rep._clock_pub.publish = lambda msg: ticks.append((clock.now(), msg.clock.sec * 10**9
+                                                           + msg.clock.nanosec))
+        t0 = clock.now()
+        rep._play()                                          # synchronous: no thread
+    finally:
+        rep.destroy_node()
+    states = [t - t0 for t, topic in sent if topic == '/gear/state']
+    want = [(i - first) * STEP / 1e9 / rate for i in range(first, N)]
+    assert states == pytest.approx(want, abs=1e-6)
+    assert len(sent) == 2 * (N - first)
+    bag_start = T0 + int(round(start * 1e9))
+    for t, stamp in ticks[:-1]:
+        assert stamp == pytest.approx(bag_start + (t - t0) * rate * 1e9, abs=1e3)
+        assert stamp <= T0 + (N - 1) * STEP
+    period = 1.0 / 40.0
+    assert [t - t0 for t, _ in ticks[:-1]] == pytest.approx(
+        [k * period for k in range(len(ticks) - 1)], abs=1e-6)
+    assert ticks[-1][1] == T0 + (N - 1) * STEP              # the last tick: the end of the bag

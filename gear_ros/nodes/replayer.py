@@ -23,6 +23,7 @@ import time
 from gear_ros import rosenv, topics
 from gear_ros.io import bag_io
 from gear_ros.io.replay_options import add_arguments, check_options, DEFAULT_CLOCK_HZ
+from gear_ros.loop.clock import WallClock
 from gear_ros.nodes import runtime
 from gear_ros.topics import message_class
 from rclpy.node import Node
@@ -51,7 +52,7 @@ class ReplayerNode(Node):
     """Replay ``path``: see the module docstring. Call :meth:`start` (or ``autostart=True``)."""
 
     def __init__(self, path, rate=1.0, start=0.0, loop=False, topic_names=None, clock_hz=None,
-                 publish_clock=True, autostart=False, **kwargs):
+                 publish_clock=True, autostart=False, clock=None, **kwargs):
         summary = bag_io.describe(path)           # BagError for unusable files
         if not (rate > 0.0 and math.isfinite(rate)):
             raise ValueError(f'rate must be a positive number, got {rate!r}')
@@ -100,6 +101,7 @@ class ReplayerNode(Node):
         self.clock_count = 0
         self.passes = 0
         self.finished = threading.Event()
+        self._clock = clock or WallClock()       # paces the playback (a FakeClock in tests)
         self.created = time.monotonic()
         self._stop = threading.Event()
         self._thread = None
@@ -141,7 +143,7 @@ class ReplayerNode(Node):
     def _wait_until(self, target_ns, wall0, period_ns, next_tick):
         """Sleep until ``target_ns`` (monotonic), publishing due clock ticks; return next_tick."""
         while not self._stop.is_set():
-            now = time.monotonic_ns()
+            now = int(self._clock.now() * 1e9)
             # Ticks only up to the message waited for: after a stall, /clock must not run ahead
             # of the data (or past the end of the bag).
             if period_ns and next_tick <= now and next_tick <= target_ns:
@@ -151,14 +153,14 @@ class ReplayerNode(Node):
             wake = min(target_ns, next_tick) if period_ns else target_ns
             if wake <= now:
                 return next_tick
-            self._stop.wait((wake - now) / 1e9)
+            self._clock.wait(self._stop, (wake - now) / 1e9)
         return next_tick
 
     def _play(self):
         period_ns = int(1e9 / self.clock_hz) if self.clock_hz else 0
         try:
             while not self._stop.is_set():
-                wall0 = time.monotonic_ns()
+                wall0 = int(self._clock.now() * 1e9)
                 next_tick = wall0
                 for raw in bag_io.iter_raw(self.path, topics=list(self._pubs),
                                            start_ns=self._start_ns):

@@ -17,6 +17,7 @@ processes on a map of 30 s or more, the 101 x 101 map <= 60 s on 2 cores.
 import argparse
 import os
 from pathlib import Path
+import resource
 import shutil
 import sys
 import tempfile
@@ -83,13 +84,20 @@ def _map_spec(side, periods):
                               task_points=side, min_periods=periods, max_periods=periods)
 
 
+def _cpu():
+    """CPU seconds of this process and of every child process reaped so far."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _timed_map(spec, **kw):
+    """Wall time, CPU time (this process and its reaped children) and the map."""
     tmp = tempfile.mkdtemp(prefix='bench_maps_')
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         store = maps.run_map(spec, Path(tmp) / 'm.zarr', **kw)
-        wall = time.perf_counter() - t0
-        return wall, store.read()
+        return time.perf_counter() - t0, _cpu() - c0, store.read()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -98,28 +106,37 @@ def workers(side, periods):
     """Tables 2 and 3: 1 vs 2 local processes, then Dask local:2 vs 2 local processes."""
     spec = _map_spec(side, periods)
     maps.warm_up()
-    one, r1 = _timed_map(spec, workers=1)
-    two, r2 = _timed_map(spec, workers=2)
-    dask, r3 = _timed_map(spec, scheduler='local:2')
+    one, cpu1, r1 = _timed_map(spec, workers=1)
+    two, cpu2, r2 = _timed_map(spec, workers=2)
+    dask, cpu3, r3 = _timed_map(spec, scheduler='local:2')
     from distributed import Client
     cluster = maps.local_cluster(2)
-    with Client(cluster) as client:
-        client.register_plugin(maps._dask_plugin())         # warm before the clock starts
-        warm, r4 = _timed_map(spec, client=client)
-    cluster.close()
+    client = Client(cluster)
+    client.register_plugin(maps._dask_plugin())             # warm before the clock starts
+    t0, c0 = time.perf_counter(), _cpu()
+    warm, _, r4 = _timed_map(spec, client=client)
+    client.close()
+    cluster.close()                                         # reaps the workers: CPU counted
+    cpu4 = _cpu() - c0
+    wall4 = time.perf_counter() - t0
     same = all(np.array_equal(r1[k], r[k], equal_nan=True) for r in (r2, r3, r4)
                for k in maps.QUANTITIES)
     n_tasks = len(spec.tasks())
     _table(f'2. local workers: {side} x {side} map, {periods} periods per point, {n_tasks} tasks'
-           f' (results identical: {same})', ['run', 'wall s', 'speed-up'],
-           [['1 process (in this one)', f'{one:.1f}', '1.00x'],
-            ['2 worker processes', f'{two:.1f}', f'{one / two:.2f}x']])
+           f' (results identical: {same}); CPU = all processes',
+           ['run', 'wall s', 'speed-up', 'CPU s', 'CPU / wall'],
+           [['1 process (in this one)', f'{one:.1f}', '1.00x', f'{cpu1:.1f}',
+             f'{cpu1 / one:.2f}'],
+            ['2 worker processes', f'{two:.1f}', f'{one / two:.2f}x', f'{cpu2:.1f}',
+             f'{cpu2 / two:.2f}']])
     _table('3. Dask LocalCluster (2 workers, 1 thread each) vs 2 local processes',
-           ['run', 'wall s', 'vs local'],
-           [['2 local processes (fork, start-up included)', f'{two:.1f}', '1.00'],
+           ['run', 'wall s', 'vs local', 'CPU s', 'CPU / wall'],
+           [['2 local processes (fork, start-up included)', f'{two:.1f}', '1.00', f'{cpu2:.1f}',
+             f'{cpu2 / two:.2f}'],
             ['Dask --scheduler local:2 (cluster start-up included)', f'{dask:.1f}',
-             f'{dask / two:.2f}'],
-            ['Dask, cluster already running (as tcp://)', f'{warm:.1f}', f'{warm / two:.2f}']])
+             f'{dask / two:.2f}', f'{cpu3:.1f}', f'{cpu3 / dask:.2f}'],
+            ['Dask, cluster already running (as tcp://)', f'{warm:.1f}', f'{warm / two:.2f}',
+             f'{cpu4:.1f} (incl. stop)', f'{cpu4 / wall4:.2f}']])
 
 
 def full_map():
@@ -128,7 +145,7 @@ def full_map():
     spec = maps.MapSpec.build(plant, ctrl, [('g1', np.linspace(-0.4, 0.4, 101)),
                                             ('tau_d_T', np.linspace(0.0, 1.0, 101))])
     maps.warm_up()
-    wall, res = _timed_map(spec)
+    wall, _, res = _timed_map(spec)
     cls = res['response_class']
     _table('4. 101 x 101 map (g1 x tau_d_T, sigma = 0, default settings), every core',
            ['map', 'wall s', 'periodic', 'not settled', 'diverged', 'mean periods'],

@@ -59,3 +59,12 @@ def test_a_worker_killed_mid_map_loses_nothing(tmp_path, client):
     assert killed and killed[0][1] >= 1 and killed[0][2] < killed[0][3]
     assert store.done_mask().all()
     assert _same(local, store.read())
+
+
+def test_a_running_scheduler_by_address(tmp_path, client):
+    spec = _spec(n=2)
+    address = client.scheduler.address
+    assert address.startswith('tcp://127.0.0.1:')
+    local = maps.run_map(spec, tmp_path / 'local.zarr', workers=1).read()
+    remote = maps.run_map(spec, tmp_path / 'tcp.zarr', scheduler=address).read()
+    assert _same(local, remote)

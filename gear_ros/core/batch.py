@@ -147,7 +147,7 @@ def _split_step(P, bx, bv, ba, cnt, k, x, v):
 
 
 @njit(cache=True)
-def _swap(i, j, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums, perm):
+def _swap(i, j, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums, perm):
     """Exchange members ``i`` and ``j`` in every per-member array."""
     for r in range(Q.shape[0]):
         Q[r, i], Q[r, j] = Q[r, j], Q[r, i]
@@ -155,7 +155,7 @@ def _swap(i, j, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums, p
         M[r, i], M[r, j] = M[r, j], M[r, i]
     for r in range(P_rows.shape[1]):
         P_rows[i, r], P_rows[j, r] = P_rows[j, r], P_rows[i, r]
-    for r in range(bx.shape[1]):
+    for r in range(cap):
         bx[i, r], bx[j, r] = bx[j, r], bx[i, r]
         bv[i, r], bv[j, r] = bv[j, r], bv[i, r]
         ba[i, r], ba[j, r] = ba[j, r], ba[i, r]
@@ -173,8 +173,8 @@ def _swap(i, j, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums, p
 
 
 @njit(cache=True)
-def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, min_periods,
-                     max_periods, tol, settle, out, perm):
+def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, shared,
+                     min_periods, max_periods, tol, settle, out, perm):
     """
     Run every member to steady state (``dde._run_to_steady`` per member, in lock step).
 
@@ -183,7 +183,7 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
     the member now in column/row ``i``. Results go to ``out[:, perm[i]]``.
     """
     B = xs.shape[0]
-    mask = bx.shape[1] - 1
+    mask = cap - 1
     period = 2.0 * math.pi / omega
     R = settle + 1
     hi = np.empty((R, B))
@@ -307,8 +307,8 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                 for i in range(n_act):
                     if _needs_split(Q[Q_BLO, i], Q[Q_BHI, i], P_rows[i, BMID], t, h):
                         P = as_tuple(P_rows[i])
-                        xnew, vnew = _split_step(P, bx[i], bv[i], ba[i], cnt[i], k, xs[i],
-                                                 vs[i])
+                        xnew, vnew = _split_step(P, bx[i, :cap], bv[i, :cap], ba[i, :cap],
+                                                 cnt[i], k, xs[i], vs[i])
                         xn[i] = xnew
                         vn[i] = vnew
             # Accept the step (contiguous: vectorised), then push the samples (scatter).
@@ -371,7 +371,7 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
                     out[O_SUMS + c, o] = math.nan
                 n_act -= 1
                 if i != n_act:
-                    _swap(i, n_act, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo,
+                    _swap(i, n_act, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo,
                           sums, perm)
                     okv[i], okv[n_act] = okv[n_act], okv[i]
                     c1a[i], c1a[n_act] = c1a[n_act], c1a[i]
@@ -417,7 +417,7 @@ def _batch_to_steady(P_rows, Q, M, bx, bv, ba, cnt, xs, vs, omega, h, shared, mi
             out[O_STEPS, o] = k
             n_act -= 1
             if i != n_act:
-                _swap(i, n_act, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums,
+                _swap(i, n_act, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums,
                       perm)
                 c1a[i], c1a[n_act] = c1a[n_act], c1a[i]
 
@@ -434,9 +434,13 @@ class BatchState:
     def __init__(self, x0, cap):
         x0 = np.asarray(x0, dtype=float)
         n = x0.size
-        self.bx = np.zeros((n, cap))
-        self.bv = np.zeros((n, cap))
-        self.ba = np.full((n, cap), np.nan)
+        # Rows of cap samples (a power of two), padded so that the members' rows, and the
+        # three arrays, start in different cache sets (a stride of cap doubles would put the
+        # same slot of every member in one set: conflict misses).
+        self.cap = cap
+        self.bx = np.zeros((n, cap + 8))
+        self.bv = np.zeros((n, cap + 24))
+        self.ba = np.full((n, cap + 40), np.nan)
         self.bx[:, 0] = x0
         self.cnt = np.ones(n, dtype=np.int64)
         self.x = x0.copy()
@@ -445,6 +449,7 @@ class BatchState:
     def take(self, idx):
         """Return the members ``idx`` as a new state (copies)."""
         sub = BatchState.__new__(BatchState)
+        sub.cap = self.cap
         for name in ('bx', 'bv', 'ba', 'cnt', 'x', 'v'):
             setattr(sub, name, getattr(self, name)[idx].copy())
         return sub
@@ -472,8 +477,8 @@ def _run_rows(P_rows, state, opts):
     P_rows = np.ascontiguousarray(P_rows, dtype=float).copy()
     Q, M = _tables(P_rows)
     perm = np.arange(n, dtype=np.int64)
-    _batch_to_steady(P_rows, Q, M, state.bx, state.bv, state.ba, state.cnt, state.x, state.v,
-                     omega, h, shared, int(opts['min_periods']), int(opts['max_periods']),
+    _batch_to_steady(P_rows, Q, M, state.cap, state.bx, state.bv, state.ba, state.cnt, state.x,
+                     state.v, omega, h, shared, int(opts['min_periods']), int(opts['max_periods']),
                      float(opts['tol']), int(opts['settle']), out, perm)
     for name in ('bx', 'bv', 'ba', 'cnt', 'x', 'v'):
         arr = getattr(state, name)

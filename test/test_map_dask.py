@@ -1,6 +1,8 @@
 """Maps on a Dask LocalCluster: the local result bit for bit; a killed worker loses nothing."""
 import os
 import signal
+import threading
+import time
 
 from gear_ros.core import load_scenario
 from gear_ros.core import maps
@@ -43,21 +45,32 @@ def test_a_worker_killed_mid_map_loses_nothing(tmp_path, client):
     spec = _spec(n=8, periods=120)
     local = maps.run_map(spec, tmp_path / 'local.zarr', workers=1).read()
     killed = []
+    stop = threading.Event()
 
-    def kill_one(task, done, total):
-        if killed:
-            return
-        busy = {w: keys for w, keys in client.processing().items() if keys}
-        if not busy:
-            return
-        victim = sorted(busy)[0]
-        pid = client.run(os.getpid, workers=[victim])[victim]
-        os.kill(pid, signal.SIGKILL)
-        killed.append((victim, len(busy[victim]), done, total))
+    def kill_a_busy_worker():
+        """SIGKILL the first worker seen running a map task (polls the scheduler)."""
+        while not stop.is_set():
+            busy = {w: keys for w, keys in client.processing().items()
+                    if any('gear-map' in str(k) for k in keys)}
+            if busy:
+                victim = sorted(busy)[0]
+                pid = client.run(os.getpid, workers=[victim])[victim]
+                os.kill(pid, signal.SIGKILL)
+                killed.append((victim, len(busy[victim])))
+                return
+            time.sleep(0.02)
 
-    store = maps.run_map(spec, tmp_path / 'dask.zarr', client=client, on_task=kill_one)
-    assert killed and killed[0][1] >= 1 and killed[0][2] < killed[0][3]
-    assert store.done_mask().all()
+    killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
+    killer.start()
+    seen = []
+    try:
+        store = maps.run_map(spec, tmp_path / 'dask.zarr', client=client,
+                             on_task=lambda task, done, total: seen.append(done))
+    finally:
+        stop.set()
+        killer.join(timeout=30)
+    assert killed and killed[0][1] >= 1                     # killed while running a task
+    assert seen[-1] == len(spec.tasks()) and store.done_mask().all()
     assert _same(local, store.read())
 
 

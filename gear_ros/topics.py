@@ -13,6 +13,7 @@ DIAGNOSTICS = '/diagnostics'                   # diagnostic_msgs/DiagnosticArray
 CLOCK = '/clock'                               # rosgraph_msgs/Clock
 PARAMETER_EVENTS = '/parameter_events'         # rcl_interfaces/ParameterEvent
 JOINT_NAME = 'gear_mesh'
+MEASURED_JOINT = 'gear_mesh/measured'      # second joint of a state: what the sensor measured
 
 TYPES = {
     STATE: 'sensor_msgs/msg/JointState',

@@ -456,3 +456,67 @@ def test_the_controller_follows_a_change_of_d1(optimal):
     assert loop.controller.tau_d == pytest.approx(0.25 * period) != tau_d
     assert loop.plant.commands.stats['late'] == 0
     assert any('following the plant: d1 = 0.5' in t for _, _, t in loop.logs)
+
+
+def _lab():
+    from gear_ros.loop.presets import preset
+    return preset('lab')
+
+
+@pytest.mark.parametrize('name', ['lab', 'degraded'])
+def test_lockstep_with_the_chains_is_the_offline_loop_bit_for_bit(optimal, name):
+    from gear_ros.loop.offline import solve_loop
+    from gear_ros.loop.presets import preset
+    plant, ctrl = optimal
+    sensor, actuator, load = preset(name)
+    ref = solve_loop(plant, ctrl, sensor, actuator, load, t_end=1500 * DT, seed=7)
+    loop = InProcessLoop(plant, ctrl, PlantTiming(mode='lockstep', wait_for_subscribers=0),
+                         chains=(sensor, actuator, load, 7))
+    loop.run_lockstep(1500)
+    k, x, v, u = (a[:1501] for a in loop.trajectory())
+    assert np.array_equal(x, ref.x) and np.array_equal(v, ref.v)
+    measured = {k: (xm, vm, uc) for k, xm, vm, uc in loop.measured}
+    xm = np.array([measured[i][0] for i in range(1501)])
+    assert np.array_equal(xm, ref.x_measured)
+    assert not np.array_equal(xm, ref.x)            # the sensor is not ideal ...
+    u_cmd = np.array([measured[i + 1][2] for i in range(1500)])
+    assert np.array_equal(u_cmd, ref.u_command[:1500])
+    assert np.array_equal(u[1:], (ref.u_applied + ref.load)[:1500])   # ... nor the actuator
+
+
+def test_realtime_with_the_chains_and_lookahead_is_the_offline_loop(optimal):
+    from gear_ros.loop.offline import solve_loop
+    plant, ctrl = optimal
+    sensor, actuator, load = _lab()
+    ref = solve_loop(plant, ctrl, sensor, actuator, load, t_end=2000 * DT, seed=3)
+    loop = realtime(optimal, chains=(sensor, actuator, load, 3))
+    loop.run_steps(2000)
+    assert loop.plant.commands.stats['late'] == 0
+    _, x, _, _ = loop.trajectory()
+    assert np.array_equal(x, ref.x[:len(x)])
+
+
+def test_ideal_chains_change_nothing(optimal, reference):
+    from gear_ros.loop.actuator import IDEAL_ACTUATOR
+    from gear_ros.loop.load import IDEAL_LOAD
+    from gear_ros.loop.sensor import IDEAL_SENSOR
+    loop = realtime(optimal, chains=(IDEAL_SENSOR, IDEAL_ACTUATOR, IDEAL_LOAD, 123))
+    loop.run_steps(1500)
+    _, x, v, _ = loop.trajectory()
+    assert np.array_equal(x, reference.x[:len(x)]) and np.array_equal(v, reference.v[:len(v)])
+    assert all(xm == x_ and vm == v_ for (_, x_, v_, _), (_, xm, vm, _) in
+               zip(loop.states, loop.measured))
+
+
+def test_a_chain_change_applies_from_the_next_step(optimal):
+    from dataclasses import replace
+    sensor, actuator, load = _lab()
+    loop = realtime(optimal, chains=(sensor, actuator, load, 1))
+    loop.run_steps(400)
+    k = loop.plant.k
+    loop.plant.set_chains(actuator=replace(actuator, u_max=0.01))
+    loop.run_steps(400)
+    u = applied_forces(loop)
+    assert np.max(np.abs(u[:k])) > 0.01             # before: the lab actuator's force
+    loads = np.abs(u[k + 1:]) - 0.01
+    assert loads.max() < 0.1                         # after: saturated at 0.01 (+ the load)

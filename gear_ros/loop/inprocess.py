@@ -37,7 +37,7 @@ class InProcessLoop:
 
     def __init__(self, plant, ctrl, timing=PlantTiming(), ctrl_timing=ControllerTiming(),
                  clock=None, state_latency=0.0, force_latency=0.0, plant_stalls=None,
-                 controller_stalls=(), controller=True):
+                 controller_stalls=(), controller=True, chains=None):
         self.clock = clock or FakeClock()
         self.t0 = self.clock.now()
         self.state_latency, self.force_latency = state_latency, force_latency
@@ -46,6 +46,7 @@ class InProcessLoop:
         self._events = []                        # (time, seq, kind, payload)
         self._seq = itertools.count()
         self.states = []
+        self.measured = []                       # (k, xm, vm, command held over step k - 1)
         self.logs = []
         self.stop = threading.Event()
         self._draining = False
@@ -53,7 +54,8 @@ class InProcessLoop:
         self._sending_at = self.t0
         self.plant = PlantLoop(plant, timing, self.clock, self._on_publish, poll=self._poll,
                                subscribers=lambda: 1 if controller else 0,
-                               log=lambda level, text: self.logs.append(('plant', level, text)))
+                               log=lambda level, text: self.logs.append(('plant', level, text)),
+                               chains=chains)
         self.controller = None
         if controller:
             self.controller = ControllerLoop(
@@ -72,11 +74,12 @@ class InProcessLoop:
                 return end
         return t
 
-    def _on_publish(self, k, x, v, u):
+    def _on_publish(self, k, x, v, u, xm, vm, u_cmd):
         self.states.append((k, x, v, u))
+        self.measured.append((k, xm, vm, u_cmd))
         if self.controller is not None:
             self._push(self.clock.now() + self.state_latency, 'state',
-                       (k, x, v, self.plant.identity))
+                       (k, xm, vm, self.plant.identity))
 
     def _on_send(self, j, u, xd, vd):
         partner = self.controller.partner

@@ -29,6 +29,13 @@ or a parameter change after a divergence, restarts from the initial state at ``t
 Divergence (``|x| > x_limit`` or non-finite) stops the
 integration until a reset; nothing non-finite is ever published.
 
+Sensor, actuator and load (:class:`gear_ros.loop.offline.PlantChains`): the state the
+controller receives is the sensor's measurement of step ``k``'s state (taken once per step),
+and the force held over step ``k`` is the actuator's response to the command plus the random
+load; the defaults are ideal (the measurement is the state, the force the command, bit for
+bit). Chain parameters change from the next step (:meth:`PlantLoop.set_chains`); a restart
+starts the chains again too.
+
 Partners (:mod:`gear_ros.loop.identity`): the states carry the plant's identity
 (:attr:`PlantLoop.identity`: a run id, ``dt`` and ``d1``); a force must answer this run and
 come from the one controller the loop follows: forces of another run or another controller are
@@ -45,6 +52,7 @@ from gear_ros.core import DDEStepper, NO_CONTROL
 from gear_ros.core.params import AUTO, MIN_LAG_S, RESYNC_S
 from gear_ros.loop.commands import AHEAD, CommandQueue, LEADS_KEPT
 from gear_ros.loop.identity import new_run_id, PartnerGate, PlantIdentity
+from gear_ros.loop.offline import PlantChains
 import numpy as np
 
 RESEND_S = 0.2            # lockstep: re-send the current state when no progress for this long
@@ -72,16 +80,19 @@ class PlantLoop:
     """
     The plant's step loop (see the module doc).
 
-    ``publish(k, x, v, u)``: send the state at step ``k`` (``u``: the force held over the step
-    that ended there, 0 at a start). ``poll()``: hand every command queued by the transport to
+    ``publish(k, x, v, u, xm, vm, u_cmd)``: send the state at step ``k`` (``u``: the force
+    held over the step that ended there, ``u_cmd`` the command behind it, both 0 at a start;
+    ``xm, vm``: the sensor's measurement of the state, what the controller gets).
+    ``chains``: ``(SensorParams, ActuatorParams, LoadParams, seed)``, None for ideal ones. ``poll()``: hand every command queued by the transport to
     :meth:`accept` (realtime and fast: the loop calls it before each step). ``subscribers()``:
     matched state subscriptions. ``log(level, text)``, level ``'info'``, ``'warning'`` or
     ``'error'``: rate-limited here already (never per step).
     """
 
     def __init__(self, plant, timing, clock, publish, poll=_nothing, subscribers=_no_subscribers,
-                 log=_no_log, run_id=None):
+                 log=_no_log, run_id=None, chains=None):
         self.clock = clock
+        self._chain_params = chains
         self.run_id = run_id or new_run_id()
         self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
         self.gate = PartnerGate(clock, log, 'controller')
@@ -90,11 +101,14 @@ class PlantLoop:
         self.plant, self.timing = plant, timing
         self.mode = timing.mode
         self._pending = None                 # (plant, timing) to apply at the next boundary
+        self._pending_chains = None
         self._reset_requested = False
         self._params_lock = threading.Lock()
-        warm = DDEStepper(plant, NO_CONTROL, control='sampled')
-        warm.step(0.0)                       # compile (or load) the kernel before the clock runs
-        self.stepper = DDEStepper(plant, NO_CONTROL, control='sampled')
+        self._new_stepper(plant)
+        self.stepper.step(0.0)               # compile (or load) the kernels before the clock runs
+        self.chains.measure(0, self.stepper.x, self.stepper.v)
+        self.chains.force(0, 0.0)
+        self._new_stepper(plant)
         self.commands = CommandQueue(timing.command_timeout, clock.now())
         self.stats = {'steps': 0, 'overruns': 0, 'resends': 0, 'restarts': 0, 'paused_ms': 0.0,
                       'invalid': 0, 'foreign_commands': 0}
@@ -113,7 +127,23 @@ class PlantLoop:
         self.running_since = None           # realtime/fast: when the schedule (re)started
         self._diverged_logged = False
 
+    def _new_stepper(self, plant):
+        """Start the integrator and the chains from the initial state."""
+        sensor, actuator, load, seed = self._chain_params or (None, None, None, 0)
+        kw = {k: v for k, v in (('sensor', sensor), ('actuator', actuator), ('load', load))
+              if v is not None}
+        self.chains = PlantChains(plant, seed=seed, **kw)
+        self.stepper = DDEStepper(plant, NO_CONTROL, control='sampled',
+                                  mesh_harmonics=self.chains.mesh_harmonics)
+        self._measured = (-1, 0.0, 0.0)      # (step, xm, vm) of the last measurement
+        self._u_cmd = 0.0                    # the command held over the last step
+
     # ---- inputs (any thread) ----
+    def set_chains(self, sensor=None, actuator=None, load=None):
+        """Use new chain parameters from the next step (the chains keep their state)."""
+        with self._params_lock:
+            self._pending_chains = (sensor, actuator, load)
+
     def set_params(self, plant=None, timing=None):
         """Use new parameters from the next step boundary (``None`` keeps a group)."""
         with self._params_lock:
@@ -175,6 +205,12 @@ class PlantLoop:
         restart = False
         with self._params_lock:
             pending, self._pending = self._pending, None
+            chains, self._pending_chains = self._pending_chains, None
+        if chains is not None:
+            sensor, actuator, load = chains
+            old = self._chain_params or (None, None, None, 0)
+            self._chain_params = (sensor or old[0], actuator or old[1], load or old[2], old[3])
+            self.chains.set_params(sensor=sensor, actuator=actuator, load=load)
         if pending is not None:
             plant, timing = pending
             if timing.rate_hz != self.timing.rate_hz:
@@ -198,7 +234,7 @@ class PlantLoop:
     def restart(self):
         """Start again from the initial state at ``t = 0`` (forgets every command)."""
         now = self.clock.now()
-        self.stepper = DDEStepper(self.plant, NO_CONTROL, control='sampled')
+        self._new_stepper(self.plant)
         self.commands.reset(now)
         self.max_abs_x = abs(self.stepper.x)
         self._base = None
@@ -217,10 +253,14 @@ class PlantLoop:
     def publish_state(self):
         """Publish the state of the current step."""
         s = self.stepper
-        x, v, u = s.x, s.v, (s.u if s.k else 0.0)
+        k, x, v, u = s.k, s.x, s.v, (s.u if s.k else 0.0)
         if not (math.isfinite(x) and math.isfinite(v) and math.isfinite(u)):
             return                               # never reached: the stepper stops first
-        self._publish_cb(s.k, x, v, u)
+        if self._measured[0] != k:               # the sensor sees each step once
+            xm, vm, _ = self.chains.measure(k, x, v)
+            self._measured = (k, xm, vm)
+        _, xm, vm = self._measured
+        self._publish_cb(k, x, v, u, xm, vm, self._u_cmd if k else 0.0)
         self._published = s.k
         self._last_progress = self.clock.now()
 
@@ -248,8 +288,12 @@ class PlantLoop:
             self._log('info', f'force commands are back at t = {k * self.plant.dt:.6g}')
         return u
 
-    def _step(self, u):
-        self.stepper.step(u)
+    def _step(self, u_cmd):
+        k = self.stepper.k
+        if self._measured[0] != k:               # a step whose state was never published
+            self._measured = (k,) + self.chains.measure(k, self.stepper.x, self.stepper.v)[:2]
+        self._u_cmd = u_cmd
+        self.stepper.step(self.chains.force(k, u_cmd))
         if self.stepper.status != 'running':
             self._log('error', f'{self.stepper.message}; integration stopped (reset with '
                       '~/reset or a parameter change)')

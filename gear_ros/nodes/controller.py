@@ -91,13 +91,13 @@ class ControllerNode(Node):
         self.loop.set_params(snapshot['plant'], snapshot['ctrl'], snapshot['loop'])
 
     def _on_state(self, msg):
-        parsed = conversions.state_from_msg(msg)
+        parsed = conversions.measurement_from_msg(msg)        # what the sensor measured
         if parsed is None:
             self.stats['invalid'] += 1
             self.get_logger().warning('ignoring a state without finite position and velocity',
                                       throttle_duration_sec=5.0)
             return
-        ns, x, v, _ = parsed
+        ns, x, v = parsed
         self._last_state_wall = time.monotonic()
         self.loop.on_state(conversions.step_index(ns, self._dt), x, v,
                            PlantIdentity.parse(msg.header.frame_id))

@@ -5,10 +5,12 @@ Stamps are sim time: one second of stamp is one unit of the model's dimensionles
 step ``k`` of size ``dt`` is stamped ``round(k * dt * 1e9)`` ns (see :func:`stamp_ns`), so
 nodes match messages to steps by index, ``k = round(stamp_ns / (dt * 1e9))``.
 
-``/gear/state`` (``sensor_msgs/JointState``, joint ``gear_mesh``), stamped ``t_k``:
-``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``, ``effort[0]`` = the force the plant held
-over the step that *ended* at ``t_k``, i.e. over ``[t_k - dt, t_k)`` (0 for the first state
-after a start or reset). The state is published when ``t_k`` is reached, before the force for
+``/gear/state`` (``sensor_msgs/JointState``, joints ``gear_mesh`` and ``gear_mesh/measured``),
+stamped ``t_k``: ``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``, ``effort[0]`` = the force
+the plant held over the step that *ended* at ``t_k``, i.e. over ``[t_k - dt, t_k)`` (0 for the
+first state after a start or reset: the applied force plus the random load); ``position[1]``,
+``velocity[1]``: the sensor's measurement of the state (the controller's input; equal to the
+state with the ideal sensor), ``effort[1]``: the command behind ``effort[0]``. The state is published when ``t_k`` is reached, before the force for
 the step starting at ``t_k`` is known (a controller without lookahead needs ``x(t_k)`` to
 compute it), so the force applied over ``[t_k, t_k + dt)`` is the ``effort`` of the next state.
 
@@ -26,7 +28,7 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from gear_ros.topics import JOINT_NAME
+from gear_ros.topics import JOINT_NAME, MEASURED_JOINT
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -76,7 +78,8 @@ class PlantMessages:
     """Pre-built ``/clock``, ``/gear/state`` and ``/gear/transmission_error`` messages."""
 
     def __init__(self):
-        self.state = JointState(name=[JOINT_NAME], position=[0.0], velocity=[0.0], effort=[0.0])
+        self.state = JointState(name=[JOINT_NAME, MEASURED_JOINT], position=[0.0, 0.0],
+                                velocity=[0.0, 0.0], effort=[0.0, 0.0])
         self.te = Float64()
         self.clock = Clock()
         self._position = self.state.position          # array('d') views: set in place
@@ -87,8 +90,8 @@ class PlantMessages:
         """Name the plant run in every state from now on (``header.frame_id``)."""
         self.state.header.frame_id = text
 
-    def fill(self, ns, x, v, u):
-        """Set every message to state ``(x, v)`` at ``ns`` after force ``u`` (see module doc)."""
+    def fill(self, ns, x, v, u, xm, vm, u_cmd):
+        """Set every message to the state at ``ns``, its measurement and forces (module doc)."""
         sec, nanosec = divmod(ns, _NS)
         stamp = self.state.header.stamp
         stamp.sec = sec
@@ -96,9 +99,13 @@ class PlantMessages:
         clock = self.clock.clock
         clock.sec = sec
         clock.nanosec = nanosec
-        self._position[0] = x
-        self._velocity[0] = v
-        self._effort[0] = u
+        position, velocity, effort = self._position, self._velocity, self._effort
+        position[0] = x
+        position[1] = xm
+        velocity[0] = v
+        velocity[1] = vm
+        effort[0] = u
+        effort[1] = u_cmd
         self.te.data = x
 
 
@@ -138,6 +145,22 @@ def state_from_msg(msg):
     if not (math.isfinite(x) and math.isfinite(v)):
         return None
     return ns_of(msg.header.stamp), x, v, _first(msg.effort)
+
+
+def measurement_from_msg(msg):
+    """
+    Return ``(ns, xm, vm)``: what the sensor measured of a state (the controller's input).
+
+    The second joint (``gear_mesh/measured``) when the state has one, else the state itself
+    (a hand-made or older state message). None if it is missing or not finite.
+    """
+    i = 1 if len(msg.position) > 1 and len(msg.velocity) > 1 else 0
+    if len(msg.position) <= i or len(msg.velocity) <= i:
+        return None
+    xm, vm = float(msg.position[i]), float(msg.velocity[i])
+    if not (math.isfinite(xm) and math.isfinite(vm)):
+        return None
+    return ns_of(msg.header.stamp), xm, vm
 
 
 def force_from_msg(msg):

@@ -39,12 +39,23 @@ def describe(f, read_only=None):
     return d
 
 
+def _group(spec):
+    """Return ``(dataclass, names or None, prefix)`` of a ParamGate group spec."""
+    if not isinstance(spec, tuple):
+        return spec, None, ''
+    cls, names, prefix = (spec + (None, ''))[:3] if len(spec) == 1 else (
+        spec if len(spec) == 3 else (spec[0], spec[1], ''))
+    return cls, names, prefix
+
+
 class ParamGate:
     """
     Declare params dataclasses on a node; validate in on_set, swap snapshots in post_set.
 
     ``groups`` maps a group key to a dataclass, or to ``(dataclass, names)`` to declare only
-    some fields (the others keep their defaults), e.g. the controller's ``d1`` and ``dt``.
+    some fields (the others keep their defaults; ``None``: all), e.g. the controller's ``d1``
+    and ``dt``, or to ``(dataclass, names, prefix)`` to declare them as ``prefix + name``
+    (``'sensor.'``: the ROS namespace of the sensor chain's parameters).
     ``validate(snapshot) -> list of str`` sees the whole candidate ``{key: instance}``.
     ``on_change(snapshot, names)`` runs after a successful change of our parameters.
     ``read_only`` names parameters to declare read-only whatever their metadata says.
@@ -53,19 +64,20 @@ class ParamGate:
     def __init__(self, node, groups, validate, on_change=None, read_only=()):
         self._validate = validate
         self._on_change = on_change
-        self._owner = {}                                  # parameter name -> group key
+        self._owner = {}                                  # parameter name -> (group, field)
         snapshot = {}
         for key, spec in groups.items():
-            cls, names = spec if isinstance(spec, tuple) else (spec, None)
+            cls, names, prefix = _group(spec)
             values = {}
             for f in fields(cls):
                 if names is not None and f.name not in names:
                     continue
-                if f.name in self._owner:
-                    raise ValueError(f'parameter {f.name} is declared by two groups')
-                self._owner[f.name] = key
-                descriptor = describe(f, True if f.name in read_only else None)
-                values[f.name] = node.declare_parameter(f.name, f.default, descriptor).value
+                name = prefix + f.name
+                if name in self._owner:
+                    raise ValueError(f'parameter {name} is declared by two groups')
+                self._owner[name] = (key, f.name)
+                descriptor = describe(f, True if name in read_only else None)
+                values[f.name] = node.declare_parameter(name, f.default, descriptor).value
             snapshot[key] = cls(**values)
         errors = validate(snapshot)
         if errors:                                        # fail fast at startup
@@ -83,9 +95,9 @@ class ParamGate:
     def _candidate(self, changed):
         updates = {}
         for p in changed:
-            key = self._owner.get(p.name)
-            if key is not None:                           # never reject names we don't own
-                updates.setdefault(key, {})[p.name] = p.value
+            owner = self._owner.get(p.name)
+            if owner is not None:                         # never reject names we don't own
+                updates.setdefault(owner[0], {})[owner[1]] = p.value
         if not updates:
             return None
         snapshot = dict(self.snapshot)

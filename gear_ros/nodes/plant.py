@@ -143,12 +143,12 @@ class PlantNode(Node):
         return super().destroy_node()
 
     # ---- ROS side of the loop's callbacks ----
-    def _publish(self, k, x, v, u):
+    def _publish(self, k, x, v, u, xm, vm, u_cmd):
         identity = self.loop.identity
         if identity is not self._identity:
             self._identity = identity
             self._msgs.set_identity(identity.encode())
-        self._msgs.fill(conversions.stamp_ns(k, self._dt), x, v, u)
+        self._msgs.fill(conversions.stamp_ns(k, self._dt), x, v, u, xm, vm, u_cmd)
         if self.loop.timing.publish_clock:
             self._clock_pub.publish(self._msgs.clock)
         self._state_pub.publish(self._msgs.state)

@@ -538,6 +538,553 @@ def gear_characteristic(lam, eta, ke, g1, g2, tau_d, tau_v):
     return h, dh
 
 
-__all__ = ['EquilibriumStability', 'LinearDDE', 'PARAMETERS', 'Spectrum', 'argument_count',
-           'chebyshev', 'equilibrium', 'equilibrium_stability', 'feedback_gains',
-           'gear_characteristic', 'lagrange_row', 'linearise', 'polish', 'rightmost_roots']
+# ----------------------------------------------------------------------------------------------
+# Many settings at once: stability charts and margins.
+
+
+def lagrange_rows(N, s):
+    """Return Lagrange weights at each of the points ``s`` (shape (K,)), shape (K, N + 1)."""
+    x, _ = chebyshev(N)
+    s = np.asarray(s, dtype=float)
+    k = np.arange(N + 1)
+    b = np.where((k == 0) | (k == N), 0.5, 1.0) * (-1.0) ** k
+    d = s[:, None] - x[None, :]
+    hit = np.abs(d) < 1e-15
+    with np.errstate(divide='ignore', invalid='ignore'):
+        q = b / d
+        w = q / q.sum(axis=1, keepdims=True)
+    rows = hit.any(axis=1)
+    w[rows] = hit[rows].astype(float)
+    return w
+
+
+def _equilibria(plant, g1):
+    """Feedback-shifted equilibria for an array of ``g1`` (continued per distinct value)."""
+    g1 = np.asarray(g1, dtype=float)
+    values, inverse = np.unique(g1, return_inverse=True)
+    xe = np.array([equilibrium(plant, float(g)) for g in values])
+    return xe[inverse].reshape(g1.shape)
+
+
+def _xe_near(plant, g1, x):
+    """Newton on ``(d1 - g1) x + d2 x^3 = f0`` from nearby equilibria ``x`` (vectorised)."""
+    x = np.array(x, dtype=float)
+    for _ in range(30):
+        r = (plant.d1 - g1) * x + plant.d2 * x ** 3 - plant.f0
+        dx = r / (plant.d1 - g1 + 3.0 * plant.d2 * x ** 2)
+        x = x - dx
+        if np.all(np.abs(dx) <= 1e-15 * (1.0 + np.abs(x))):
+            break
+    return x
+
+
+def _settings(plant, ctrl, size, updates):
+    """Arrays ``g1, g2, tau_d, tau_v`` (time units) of ``size`` settings with ``updates``."""
+    g1, g2 = feedback_gains(ctrl)
+    base = {'g1': g1, 'g2': g2, 'tau_d_T': ctrl.tau_d_T, 'tau_v_T': ctrl.tau_v_T}
+    unknown = sorted(set(updates) - set(PARAMETERS))
+    if unknown:
+        raise ValueError(f'unknown chart parameter(s) {", ".join(unknown)} (known: '
+                         f'{", ".join(PARAMETERS)})')
+    out = {k: np.broadcast_to(np.asarray(updates.get(k, v), dtype=float), (size,)).copy()
+           for k, v in base.items()}
+    if not ctrl.enabled and ({'g1', 'g2'} & set(updates)):
+        raise ValueError('the controller is disabled: enable it to vary g1 or g2')
+    if np.any(out['tau_d_T'] < 0.0) or np.any(out['tau_v_T'] < 0.0):
+        raise ValueError('delays must be >= 0')
+    return out['g1'], out['g2'], out['tau_d_T'] * plant.period, out['tau_v_T'] * plant.period
+
+
+def _gear_newton(eta, ke, g1, g2, tau_d, tau_v, lam, maxiter=40, tol=1e-14):
+    lam = np.array(lam, dtype=complex)
+    ok = np.zeros(lam.shape, dtype=bool)
+    for _ in range(maxiter):
+        with np.errstate(all='ignore'):
+            h, dh = gear_characteristic(lam, eta, ke, g1, g2, tau_d, tau_v)
+            step = h / dh
+        step = np.where(np.isfinite(step) & ~ok, step, 0.0)
+        lam = lam - step
+        ok |= np.abs(step) <= tol * (1.0 + np.abs(lam))
+        if ok.all():
+            break
+    return lam, ok
+
+
+@dataclass(frozen=True)
+class BatchSpectrum:
+    """Rightmost polished roots of many gear settings (see :func:`batch_roots`)."""
+
+    roots: np.ndarray          # (K, keep) complex, rightmost first; nan where none
+    abscissa: np.ndarray       # (K,) max Re lambda
+    n_unstable: np.ndarray     # (K,) distinct roots with Re lambda > 0
+    xe: np.ndarray             # (K,) equilibria
+    N: int
+
+
+def batch_roots(plant, ctrl, size, updates, N=None, keep=12):
+    """
+    Rightmost characteristic roots of ``size`` gear settings in one batched computation.
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        The setting every case starts from.
+    size : int
+        Number of cases.
+    updates : dict
+        Arrays (or scalars) of any of ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T``.
+    N : int, optional
+        Collocation resolution for every case; default :func:`chart_resolution` of the
+        largest ``gear_root_bound * tau_max`` among the cases.
+    keep : int
+        Roots kept per case.
+
+    Returns
+    -------
+    BatchSpectrum
+
+    """
+    g1, g2, tau_d, tau_v = _settings(plant, ctrl, size, updates)
+    xe = _equilibria(plant, g1)
+    ke = plant.d1 + 3.0 * plant.d2 * xe ** 2
+    tmax = np.maximum(tau_d, tau_v)
+    ode = tmax == 0.0
+    tmax = np.where(ode, 1.0, tmax)
+    bound = gear_root_bound(plant.eta, ke, g1, g2)
+    if N is None:
+        N = chart_resolution(bound * np.where(ode, 0.0, tmax))
+    lam = np.empty((size, keep), dtype=complex)
+    pool = _pool()
+    chunks = [slice(i, min(size, i + CHUNK)) for i in range(0, size, CHUNK)]
+    parts = pool.map(lambda sl: _batch_chunk(plant.eta, ke[sl], g1[sl], g2[sl], tau_d[sl],
+                                             tau_v[sl], tmax[sl], bound[sl], N, keep), chunks)
+    for sl, part in zip(chunks, parts):
+        lam[sl] = part
+    with np.errstate(invalid='ignore'):
+        n_u = np.sum(lam.real > 0.0, axis=1)
+    return BatchSpectrum(lam, np.nanmax(np.where(np.isnan(lam.real), -np.inf, lam.real), axis=1),
+                         n_u, xe, N)
+
+
+CHUNK = 256
+
+
+@functools.lru_cache(maxsize=1)
+def _pool():
+    from concurrent.futures import ThreadPoolExecutor
+    import os
+    return ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
+
+
+def gear_root_bound(eta, ke, g1, g2):
+    """
+    Return a bound on ``|lambda|`` of every gear root with ``Re lambda >= 0``.
+
+    Notes
+    -----
+    There ``|exp(-lambda tau)| <= 1``, so ``|lambda|^2 - eta |lambda| - |k_e|
+    <= |g1| + |g2| |lambda|``: ``|lambda|`` is at most the positive root of
+    ``r^2 - (eta + |g2|) r - (|k_e| + |g1|)``.
+
+    """
+    b = eta + np.abs(g2)
+    return 0.5 * (b + np.sqrt(b * b + 4.0 * (np.abs(ke) + np.abs(g1))))
+
+
+def chart_resolution(bound_times_delay):
+    """Collocation resolution used for a batch: resolves ``|lambda| tau_max`` up to the max."""
+    return int(min(200, max(16, math.ceil(0.75 * np.max(bound_times_delay, initial=0.0)) + 14)))
+
+
+def _batch_chunk(eta, ke, g1, g2, tau_d, tau_v, tmax, bound, N, keep):
+    """Collocate, solve and polish one chunk of cases (rows of the batch)."""
+    size = ke.size
+    x, Dx = chebyshev(N)
+    m = 2 * (N + 1)
+    G = np.empty((size, m, m))
+    G[:] = np.kron(Dx, np.eye(2))
+    G *= (2.0 / tmax)[:, None, None]
+    G[:, :2, :] = 0.0
+    G[:, 0, 1] = 1.0
+    G[:, 1, 0] = -ke
+    G[:, 1, 1] = -eta
+    G[:, 1, 0::2] += g1[:, None] * lagrange_rows(N, 1.0 - 2.0 * tau_d / tmax)
+    G[:, 1, 1::2] += g2[:, None] * lagrange_rows(N, 1.0 - 2.0 * tau_v / tmax)
+    ev = np.linalg.eigvals(G)
+    trust = np.maximum(2.0 * bound, 0.25 * N / tmax)
+    re = np.where(np.abs(ev) <= trust[:, None], ev.real, -np.inf)
+    idx = np.argsort(-re, axis=1)[:, :keep]
+    cand = np.take_along_axis(ev, idx, axis=1)
+    valid = np.isfinite(np.take_along_axis(re, idx, axis=1))
+    col = (slice(None), None)
+    lam, ok = _gear_newton(eta, ke[col], g1[col], g2[col], tau_d[col], tau_v[col], cand)
+    lam = np.where(valid & ok, lam, complex(math.nan, math.nan))
+    # Distinct roots per case, rightmost first.
+    key = np.where(np.isnan(lam.real), -np.inf, np.round(lam.real, 9))
+    order = np.lexsort((-np.round(lam.imag, 9), -key), axis=1)
+    lam = np.take_along_axis(lam, order, axis=1)
+    dup = np.zeros(lam.shape, dtype=bool)
+    for j in range(1, keep):
+        near = np.abs(lam[:, j:j + 1] - lam[:, :j]) <= 1e-8 * (1.0 + np.abs(lam[:, j:j + 1]))
+        dup[:, j] = np.any(near, axis=1)
+    lam = np.where(dup, complex(math.nan, math.nan), lam)
+    key = np.where(np.isnan(lam.real), -np.inf, lam.real)
+    order = np.argsort(-key, axis=1, kind='stable')
+    return np.take_along_axis(lam, order, axis=1)
+
+
+def _gear_arrays(plant, ctrl, size, updates):
+    g1, g2, tau_d, tau_v = _settings(plant, ctrl, size, updates)
+    xe = _equilibria(plant, g1)
+    ke = plant.d1 + 3.0 * plant.d2 * xe ** 2
+    return g1, g2, tau_d, tau_v, xe, ke
+
+
+def _axis_limit(eta, ke, g1, g2):
+    """``W`` with ``|h(i w) + w^2| < w^2 / 2`` for every ``w >= W`` (so arg h stays near pi)."""
+    b = eta + np.abs(g2)
+    return b + np.sqrt(b * b + 2.0 * (np.abs(ke) + np.abs(g1))) + 1e-3
+
+
+def _winding_counts(eta, ke, g1, g2, tau_d, tau_v, max_refine=3):
+    """Roots right of the axis from the phase of ``h(i w)``, ``0 <= w <= W``; -1: on the axis."""
+    W = _axis_limit(eta, ke, g1, g2)
+    out = np.full(ke.shape, -1, dtype=int)
+    todo = np.arange(ke.size)
+    M = int(max(64, np.ceil(np.max(W * np.maximum(tau_d, tau_v), initial=0.0) / 0.2) + 64))
+    for _ in range(max_refine + 1):
+        if todo.size == 0:
+            break
+        col = (todo, None)
+        w = W[todo, None] * np.linspace(0.0, 1.0, M)[None, :]
+        h, _ = gear_characteristic(1j * w, eta, ke[col], g1[col], g2[col], tau_d[col],
+                                   tau_v[col])
+        with np.errstate(all='ignore'):
+            dphi = np.angle(h[:, 1:] / h[:, :-1])
+        good = np.all(np.abs(dphi) < np.pi / 3, axis=1) & np.all(h != 0.0, axis=1)
+        arg = np.angle(h[:, :1]) + np.cumsum(dphi, axis=1)[:, -1:]
+        start = np.angle(h[:, 0])
+        end = arg[:, 0]
+        # The limit arg h(i inf) is pi + 2 pi m, within pi / 6 of arg h(i W).
+        limit = np.pi + 2.0 * np.pi * np.round((end - np.pi) / (2.0 * np.pi))
+        count = np.round(1.0 - (limit - start) / np.pi).astype(int)
+        ok = good & (count >= 0)
+        out[todo[ok]] = count[ok]
+        todo = todo[~ok]
+        M *= 2
+    return out
+
+
+def unstable_counts(plant, ctrl, size, updates):
+    """
+    Count the characteristic roots right of the imaginary axis for many gear settings.
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        The setting every case starts from.
+    size : int
+        Number of cases.
+    updates : dict
+        Arrays (or scalars) of any of ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T``.
+
+    Returns
+    -------
+    ndarray of int, shape (size,)
+        The count of roots with ``Re lambda > 0``.
+
+    Notes
+    -----
+    The argument principle on the right half-plane for the retarded quasi-polynomial ``h``
+    of degree 2: ``Z = 1 - Delta arg h(i w) / pi`` over ``0 <= w < inf``. Beyond ``W``
+    (:func:`_axis_limit`) ``h(i w) = -w^2 (1 + e)`` with ``|e| < 1/2``, which fixes the
+    limit; on ``[0, W]`` the phase is sampled until every step is below ``pi / 3``.
+    Independent of the collocation (it evaluates ``h`` on the axis only), except for cases with
+    a root so near the axis that the sampling cannot resolve the phase: those take the count
+    of :func:`batch_roots` (collocation, Newton-polished roots).
+
+    """
+    g1, g2, tau_d, tau_v, xe, ke = _gear_arrays(plant, ctrl, size, updates)
+    out = np.empty(size, dtype=int)
+    for i in range(0, size, 2048):
+        sl = slice(i, min(size, i + 2048))
+        out[sl] = _winding_counts(plant.eta, ke[sl], g1[sl], g2[sl], tau_d[sl], tau_v[sl])
+    near = np.nonzero(out < 0)[0]
+    if near.size:
+        # A root within sampling of the axis: count the polished collocation roots instead.
+        upd = {k: np.broadcast_to(np.asarray(v, dtype=float), (size,))[near]
+               for k, v in updates.items()}
+        out[near] = batch_roots(plant, ctrl, near.size, upd).n_unstable
+    return out
+
+
+def _edge_h(plant, ctrl, names, pa, pb, xa, s, omega):
+    """``h(i omega)`` at ``p = pa + s (pb - pa)`` (arrays over edges)."""
+    T = plant.period
+    g1, g2 = feedback_gains(ctrl)
+    vals = {'g1': g1, 'g2': g2, 'tau_d_T': ctrl.tau_d_T, 'tau_v_T': ctrl.tau_v_T}
+    vals = {k: np.full(s.shape, float(v)) for k, v in vals.items()}
+    extra = (None,) * (s.ndim - 1)
+    for k, name in enumerate(names):
+        a, b = pa[(slice(None), k) + extra], pb[(slice(None), k) + extra]
+        vals[name] = a + s * (b - a)
+    xa = np.broadcast_to(xa[(slice(None),) + extra], s.shape)
+    xe = _xe_near(plant, vals['g1'], xa) if 'g1' in names else xa
+    ke = plant.d1 + 3.0 * plant.d2 * xe ** 2
+    h, dh = gear_characteristic(1j * omega, plant.eta, ke, vals['g1'], vals['g2'],
+                                vals['tau_d_T'] * T, vals['tau_v_T'] * T)
+    return h, dh
+
+
+def crossings(plant, ctrl, names, pa, pb, maxiter=30):
+    """
+    Points where a characteristic root crosses the imaginary axis on segments ``pa -> pb``.
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        Fixed values of the other parameters.
+    names : sequence of str
+        The parameters that vary (from ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T``).
+    pa, pb : ndarray, shape (E, len(names))
+        Segment ends (the stability count should differ between them).
+    maxiter : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    s : ndarray
+        Fraction along each segment of the crossing (NaN where none was found in [0, 1]).
+    omega : ndarray
+        Crossing frequency ``omega >= 0``: ``h(i omega) = 0`` there.
+
+    Notes
+    -----
+    Newton's method on the complex equation ``h(i omega; p(s)) = 0`` in the two real
+    unknowns ``(omega, s)``, from the minimum of ``|h| / (1 + omega^2)`` over a sample grid.
+
+    """
+    pa = np.atleast_2d(np.asarray(pa, dtype=float))
+    pb = np.atleast_2d(np.asarray(pb, dtype=float))
+    E = pa.shape[0]
+    if E == 0:
+        return np.zeros(0), np.zeros(0)
+    names = list(names)
+    size = E
+    upd_a = {n: pa[:, k] for k, n in enumerate(names)}
+    upd_b = {n: pb[:, k] for k, n in enumerate(names)}
+    ga, g2a, tda, tva, xa, kea = _gear_arrays(plant, ctrl, size, upd_a)
+    gb, g2b, tdb, tvb, _, keb = _gear_arrays(plant, ctrl, size, upd_b)
+    W = np.maximum(_axis_limit(plant.eta, kea, ga, g2a), _axis_limit(plant.eta, keb, gb, g2b))
+    tmax = np.maximum.reduce([tda, tva, tdb, tvb])
+    M = int(max(64, np.ceil(np.max(W * tmax, initial=0.0) / 0.1) + 64))
+    S = np.linspace(0.0, 1.0, 17)
+    best = np.full(E, np.inf)
+    s = np.zeros(E)
+    om = np.zeros(E)
+    wgrid = np.linspace(0.0, 1.0, M)[None, :] * W[:, None]
+    for sv in S:
+        sv_arr = np.full(E, sv)
+        h, _ = _edge_h(plant, ctrl, names, pa, pb, xa, sv_arr[:, None] * np.ones((1, M)),
+                       wgrid)
+        score = np.abs(h) / (1.0 + wgrid ** 2)
+        j = np.argmin(score, axis=1)
+        val = score[np.arange(E), j]
+        better = val < best
+        best[better], s[better], om[better] = val[better], sv, wgrid[better, j[better]]
+    ds = 1e-7
+    for _ in range(maxiter):
+        h, dh = _edge_h(plant, ctrl, names, pa, pb, xa, s, om)
+        hp, _ = _edge_h(plant, ctrl, names, pa, pb, xa, s + ds, om)
+        hm, _ = _edge_h(plant, ctrl, names, pa, pb, xa, s - ds, om)
+        hw = 1j * dh                                    # d h(i omega) / d omega
+        hs = (hp - hm) / (2.0 * ds)
+        det = hw.real * hs.imag - hs.real * hw.imag
+        with np.errstate(all='ignore'):
+            dw = (-h.real * hs.imag + hs.real * h.imag) / det
+            dsv = (-hw.real * h.imag + hw.imag * h.real) / det
+        dw = np.where(np.isfinite(dw), dw, 0.0)
+        dsv = np.where(np.isfinite(dsv), dsv, 0.0)
+        om, s = om + dw, s + dsv
+        if np.all((np.abs(dw) < 1e-13) & (np.abs(dsv) < 1e-13)):
+            break
+    h, _ = _edge_h(plant, ctrl, names, pa, pb, xa, s, om)
+    bad = ~((np.abs(h) < 1e-9 * (1.0 + om ** 2)) & (s >= -1e-9) & (s <= 1.0 + 1e-9))
+    s = np.where(bad, np.nan, np.clip(s, 0.0, 1.0))
+    return s, np.where(bad, np.nan, np.abs(om))
+
+
+@dataclass(frozen=True)
+class Chart:
+    """
+    Stability chart of the equilibrium in a plane of two controller parameters.
+
+    Attributes
+    ----------
+    names : tuple of str
+        ``(x_name, y_name)``.
+    x, y : ndarray
+        Grid values (``x`` along columns, ``y`` along rows).
+    n_unstable : ndarray of int, shape (len(y), len(x))
+        Roots right of the axis at each grid point.
+    boundary : ndarray, shape (B, 2)
+        Points ``(x, y)`` of the stability boundary, refined on the grid edges where the count
+        changes (Newton on the crossing condition).
+    omega : ndarray, shape (B,)
+        Crossing frequency ``omega`` of the root on the axis at each boundary point.
+    count_change : ndarray of int, shape (B, 2)
+        Counts at the two ends of each refined edge.
+
+    """
+
+    names: tuple
+    x: np.ndarray
+    y: np.ndarray
+    n_unstable: np.ndarray
+    boundary: np.ndarray
+    omega: np.ndarray
+    count_change: np.ndarray
+
+    @property
+    def stable(self):
+        """Return the boolean stability map (``n_unstable == 0``)."""
+        return self.n_unstable == 0
+
+
+def chart(plant, ctrl, x_name, x_values, y_name, y_values):
+    """
+    Stability chart of the feedback-shifted equilibrium over ``x_values`` x ``y_values``.
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        Values of every parameter not on the chart.
+    x_name, y_name : str
+        Two different names from ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T``.
+    x_values, y_values : array_like
+        Grid values, each strictly increasing.
+
+    Returns
+    -------
+    Chart
+
+    """
+    if x_name == y_name:
+        raise ValueError('the two chart parameters must differ')
+    for name in (x_name, y_name):
+        if name not in PARAMETERS:
+            raise ValueError(f'unknown chart parameter {name!r} (known: {", ".join(PARAMETERS)})')
+    xv = np.asarray(x_values, dtype=float)
+    yv = np.asarray(y_values, dtype=float)
+    for v, name in ((xv, x_name), (yv, y_name)):
+        if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0) or not np.all(np.isfinite(v)):
+            raise ValueError(f'{name} values must be a strictly increasing 1-D grid of >= 2')
+    X, Y = np.meshgrid(xv, yv)
+    counts = unstable_counts(plant, ctrl, X.size, {x_name: X.ravel(), y_name: Y.ravel()})
+    counts = counts.reshape(X.shape)
+    stable = counts == 0
+    edges = []
+    horiz = stable[:, 1:] != stable[:, :-1]
+    for i, j in zip(*np.nonzero(horiz)):
+        edges.append(((X[i, j], Y[i, j]), (X[i, j + 1], Y[i, j + 1]),
+                      (counts[i, j], counts[i, j + 1])))
+    vert = stable[1:, :] != stable[:-1, :]
+    for i, j in zip(*np.nonzero(vert)):
+        edges.append(((X[i, j], Y[i, j]), (X[i + 1, j], Y[i + 1, j]),
+                      (counts[i, j], counts[i + 1, j])))
+    if edges:
+        pa = np.array([e[0] for e in edges])
+        pb = np.array([e[1] for e in edges])
+        change = np.array([e[2] for e in edges])
+        s, om = crossings(plant, ctrl, (x_name, y_name), pa, pb)
+        pts = pa + s[:, None] * (pb - pa)
+        keep = np.isfinite(s)
+    else:
+        pts, om, change, keep = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2), int), []
+    return Chart((x_name, y_name), xv, yv, counts, pts[keep], om[keep], change[keep])
+
+
+@dataclass(frozen=True)
+class Margin:
+    """
+    Distance from a setting to the stability boundary along one parameter.
+
+    ``below`` / ``above`` are the nearest parameter values where the equilibrium changes
+    stability (NaN: none within ``bounds``), ``omega_below`` / ``omega_above`` the crossing
+    frequencies there; ``distance`` is the smaller of the two distances (inf if none).
+    """
+
+    name: str
+    value: float
+    below: float
+    above: float
+    omega_below: float
+    omega_above: float
+    bounds: tuple
+
+    @property
+    def distance(self):
+        """Return the distance to the nearer boundary (inf if none within bounds)."""
+        d = [abs(self.value - b) for b in (self.below, self.above) if math.isfinite(b)]
+        return min(d) if d else math.inf
+
+
+def margins(plant, ctrl, names=PARAMETERS, samples=801, bounds=None):
+    """
+    Stability margins of the equilibrium along each of ``names`` (others fixed).
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        The setting.
+    names : sequence of str
+        Parameters to vary one at a time.
+    samples : int
+        Grid points over each parameter's range, where stability is counted; the first change
+        each side of the current value is refined by :func:`crossings`.
+    bounds : dict, optional
+        ``{name: (lo, hi)}``; default the ``ControllerParams`` field bounds.
+
+    Returns
+    -------
+    dict
+        ``{name: Margin}``. A boundary closer than one grid step to another may be missed
+        (two crossings inside one step).
+
+    """
+    from gear_ros.core.params import ControllerParams, field_info
+    info = field_info(ControllerParams)
+    out = {}
+    g1, g2 = feedback_gains(ctrl)
+    current = {'g1': g1, 'g2': g2, 'tau_d_T': ctrl.tau_d_T, 'tau_v_T': ctrl.tau_v_T}
+    for name in names:
+        if name not in PARAMETERS:
+            raise ValueError(f'unknown parameter {name!r} (known: {", ".join(PARAMETERS)})')
+        lo, hi = (bounds or {}).get(name, info[name]['bounds'])
+        v0 = current[name]
+        grid = np.unique(np.concatenate([np.linspace(lo, hi, samples), [v0]]))
+        counts = unstable_counts(plant, ctrl, grid.size, {name: grid})
+        stable = counts == 0
+        k0 = int(np.searchsorted(grid, v0))
+        found = {}
+        for side, rng in (('above', range(k0, grid.size - 1)), ('below', range(k0, 0, -1))):
+            found[side] = (math.nan, math.nan)
+            for k in rng:
+                k2 = k + 1 if side == 'above' else k - 1
+                if stable[k] != stable[k2]:
+                    s, om = crossings(plant, ctrl, [name], [[grid[k]]], [[grid[k2]]])
+                    val = grid[k] + s[0] * (grid[k2] - grid[k])
+                    if not math.isfinite(val):
+                        val = 0.5 * (grid[k] + grid[k2])
+                    found[side] = (float(val), float(om[0]))
+                    break
+        out[name] = Margin(name, float(v0), found['below'][0], found['above'][0],
+                           found['below'][1], found['above'][1], (lo, hi))
+    return out
+
+
+__all__ = ['BatchSpectrum', 'Chart', 'EquilibriumStability', 'LinearDDE', 'Margin',
+           'PARAMETERS', 'Spectrum', 'argument_count', 'batch_roots', 'chart', 'chebyshev',
+           'crossings', 'equilibrium', 'equilibrium_stability', 'feedback_gains',
+           'gear_characteristic', 'gear_root_bound', 'lagrange_row', 'lagrange_rows',
+           'linearise', 'margins', 'polish', 'rightmost_roots', 'unstable_counts']

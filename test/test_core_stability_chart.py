@@ -137,4 +137,3 @@ def test_bad_chart_requests_are_rejected():
         st.chart(plant, ctrl, 'eta', [0, 1], 'g1', [0, 1])
     with pytest.raises(ValueError, match='increasing'):
         st.chart(plant, ctrl, 'g2', [1, 0], 'g1', [0, 1])
-

@@ -295,17 +295,19 @@ def _initial_N(system):
 
 
 def _candidates(system, N, count):
-    """Collocation eigenvalues, polished, deduplicated, rightmost first."""
+    """
+    Polished collocation eigenvalues, rightmost first, and the disc they are trusted in.
+
+    The disc ``|lambda| <= 2 max(radius, N / (4 tau_max))`` holds every root right of the
+    axis and the eigenvalues the Chebyshev collocation resolves at ``N``.
+    """
     ev = np.linalg.eigvals(system.generator(N))
-    if system.tau_max == 0.0:
-        return np.sort_complex(ev)[::-1], ev
-    # Eigenvalues the collocation resolves: modulus well inside the Chebyshev resolution.
-    trust = max(system.radius(), 0.25 * N / system.tau_max)
-    ev = ev[np.abs(ev) <= 2.0 * trust]
+    disc = 2.0 * max(system.radius(), 0.25 * N / system.tau_max)
+    ev = ev[np.abs(ev) <= disc]
     ev = ev[np.argsort(-ev.real, kind='stable')][:max(2 * count, 8)]
     roots, ok = polish(system, ev)
-    roots = roots[ok]
-    return _unique(roots), ev
+    roots = _unique(roots[ok])
+    return roots[np.abs(roots) <= disc], disc
 
 
 def _unique(roots, tol=1e-8):
@@ -329,7 +331,8 @@ def rightmost_roots(system, count=6, tol=DEFAULT_TOL, N=None, max_N=400):
     system : LinearDDE
         The equation.
     count : int
-        How many rightmost roots to return (at least every root right of the axis).
+        How many rightmost roots to return at most (always every root right of the axis);
+        fewer when fewer lie in the disc the collocation resolves (see Notes).
     tol : float
         Agreement demanded between two resolutions.
     N : int, optional
@@ -344,8 +347,10 @@ def rightmost_roots(system, count=6, tol=DEFAULT_TOL, N=None, max_N=400):
     Notes
     -----
     At resolution ``N`` the generator's eigenvalues are polished by Newton's method; the
-    resolution is raised by half until the ``count`` rightmost polished roots (and every root
-    right of the axis) agree with the previous resolution's to ``tol``.
+    resolution is raised by half until the ``count`` rightmost polished roots agree with the
+    previous resolution's to ``tol``, compared inside 0.8 times the disc the coarser resolution
+    resolves, ``|lambda| <= 2 max(radius, N / (4 tau_max))``. That disc always holds every root
+    right of the axis (:meth:`LinearDDE.radius`); only roots inside it are returned.
 
     """
     if count < 1:
@@ -357,15 +362,18 @@ def rightmost_roots(system, count=6, tol=DEFAULT_TOL, N=None, max_N=400):
         return Spectrum(roots[:count], int(np.sum(roots.real > 0.0)), 0, True, 0.0, res,
                         'no delay: eigenvalues of A0')
     N = _initial_N(system) if N is None else int(N)
-    prev, _ = _candidates(system, N, count)
+    prev, disc = _candidates(system, N, count)
     diff = math.inf
     while True:
         N_next = min(max_N, int(math.ceil(N * 1.5)))
-        roots, _ = _candidates(system, N_next, count)
-        diff = _set_distance(prev, roots, count)
+        roots, disc_next = _candidates(system, N_next, count)
+        # Compare inside the coarser resolution's disc (with a margin against edge flicker).
+        inner = 0.8 * disc
+        roots = roots[np.abs(roots) <= inner]
+        diff = _set_distance(prev[np.abs(prev) <= inner], roots, count)
         if diff <= tol * (1.0 + np.max(np.abs(roots[:count]), initial=0.0)) or N_next == max_N:
             break
-        prev, N = roots, N_next
+        prev, N, disc = roots, N_next, disc_next
     converged = diff <= tol * (1.0 + np.max(np.abs(roots[:count]), initial=0.0))
     n_unstable = int(np.sum(roots.real > 0.0))
     out = roots[:max(count, n_unstable)]

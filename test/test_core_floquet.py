@@ -1,8 +1,8 @@
 """Floquet multipliers: characteristic roots (LTI), solve_ivp monodromy, simulated growth."""
 import math
 
-from gear_ros.core import ControllerParams, load_scenario, PlantParams, solve, steady_amplitude
-from gear_ros.core import with_updates
+from gear_ros.core import ControllerParams, frequency_sweep, load_scenario, PlantParams, solve
+from gear_ros.core import steady_amplitude, with_updates
 from gear_ros.core import floquet as fl
 from gear_ros.core import stability as st
 import numpy as np
@@ -169,3 +169,40 @@ def test_multipliers_are_the_jacobian_of_the_nonlinear_period_map(plant):
         cols.append((ends[0] - ends[1]) / (2 * eps))
     ref = np.linalg.eigvals(np.array(cols).T)
     assert np.allclose(np.sort_complex(m.mu), np.sort_complex(ref), atol=1e-7)
+
+
+@pytest.fixture(scope='module')
+def bistable_branch():
+    plant = with_updates(PlantParams(), f=0.6)
+    ctrl = ControllerParams(enabled=False)
+    return plant, ctrl, fl.continue_branch(plant, ctrl, (0.12, 0.2), start_sigma=0.12,
+                                           step=0.03)
+
+
+def test_branch_goes_through_both_folds_where_sigma_turns(bistable_branch):
+    plant, ctrl, b = bistable_branch
+    turns = np.nonzero(np.diff(np.sign(np.diff(b.sigma))))[0] + 1
+    assert len(turns) == 2
+    folds = [i for i, name in b.events if name == 'fold']
+    assert len(folds) == 2 and len(b.events) == 2
+    for turn, fold in zip(turns, folds):
+        assert abs(turn - fold) <= 1                     # stability changes at the turning point
+    mid = slice(folds[0], folds[1])
+    assert not b.stable[mid].any() and np.all(b.leading[mid].real > 1.0)
+    assert b.stable[:folds[0]].all() and b.stable[folds[1]:].all()
+
+
+def test_branch_holds_the_numeric_sweeps_on_its_stable_parts(bistable_branch):
+    plant, ctrl, b = bistable_branch
+    sig = np.linspace(0.13, 0.19, 7)
+    for direction in ('up', 'down'):
+        sw = frequency_sweep(plant, ctrl, sig, direction, tol=1e-8)
+        for s, a in zip(sw.sigma, sw.amplitude):
+            seg = np.nonzero(np.diff(np.sign(b.sigma - s)) != 0)[0]
+            cands = []
+            for j in seg:
+                f = (s - b.sigma[j]) / (b.sigma[j + 1] - b.sigma[j])
+                amp = b.amplitude[j] + f * (b.amplitude[j + 1] - b.amplitude[j])
+                cands.append((abs(amp - a), b.stable[j] and b.stable[j + 1]))
+            err, stable = min(cands)
+            assert err < 2e-3 and stable, (direction, s, a, cands)

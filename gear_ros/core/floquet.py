@@ -412,5 +412,183 @@ def classify_crossing(mu_a, mu_b):
     return 'fold' if z.real > 0.0 else 'period-doubling'
 
 
-__all__ = ['Multipliers', 'PeriodicOrbit', 'classify_crossing', 'monodromy', 'multipliers',
+def _phase_residual(plant, ctrl, x, sigma, Dh, k, c):
+    """Residual and Jacobian of the collocated equation in the phase ``s = w t`` at ``sigma``."""
+    g1, g2 = feedback_gains(ctrl)
+    w = plant.omega0 + sigma
+    M = x.size
+    S_d = _shift_matrix(M, k, 1.0, w * ctrl.tau_d(plant))
+    S_v = _shift_matrix(M, k, 1.0, w * ctrl.tau_v(plant))
+    D = w * Dh
+    q = 1.0 + plant.kf * c
+    Dx = D @ x
+    r = (D @ Dx + plant.eta * Dx + q * (plant.d1 * x + plant.d2 * x ** 3) - plant.f0
+         - plant.f * c - g1 * (S_d @ x) - g2 * (S_v @ Dx))
+    J = (D @ D + plant.eta * D + np.diag(q * (plant.d1 + 3.0 * plant.d2 * x ** 2))
+         - g1 * S_d - g2 * (S_v @ D))
+    return r, J
+
+
+@dataclass(frozen=True)
+class Branch:
+    """
+    A branch of periodic orbits continued in the detuning by pseudo-arclength.
+
+    Attributes
+    ----------
+    sigma : ndarray
+        Detuning of each point.
+    amplitude, first_harmonic, mean : ndarray
+        Half peak-to-peak (extrema refined), first-harmonic amplitude, mid level of the orbit.
+    radius : ndarray
+        Largest multiplier modulus (``< 1``: stable).
+    leading : ndarray of complex
+        The largest-modulus multiplier.
+    stable : ndarray of bool
+        Every multiplier inside the unit circle.
+    events : list of (index, str)
+        Stability changes between points ``index - 1`` and ``index``: ``'fold'``,
+        ``'period-doubling'`` or ``'Neimark-Sacker'``.
+
+    """
+
+    sigma: np.ndarray
+    amplitude: np.ndarray
+    first_harmonic: np.ndarray
+    mean: np.ndarray
+    radius: np.ndarray
+    leading: np.ndarray
+    stable: np.ndarray
+    events: list
+
+
+def continue_branch(plant, ctrl, sigma_range, start_sigma=None, M=63, step=0.01, max_points=600,
+                    tol=1e-10, stability=True):
+    """
+    Continue periodic orbits in the detuning through folds (pseudo-arclength).
+
+    Parameters
+    ----------
+    plant, ctrl : PlantParams, ControllerParams
+        The setting (``plant.sigma`` is replaced by the continuation parameter).
+    sigma_range : (float, float)
+        Continue until the detuning leaves this interval.
+    start_sigma : float, optional
+        Where to start, from a simulated steady state (default: the lower end).
+    M : int
+        Odd number of collocation points per period.
+    step : float
+        Arclength step in the scaled space ``(x / sqrt(M), sigma)``.
+    max_points : int
+        Points at most.
+    tol : float
+        Newton tolerance.
+    stability : bool
+        Compute the Floquet multipliers of every point.
+
+    Returns
+    -------
+    Branch
+        Unstable parts (between folds) included; ``stable`` from the multipliers.
+
+    Notes
+    -----
+    Unknowns ``(x, sigma)``: the orbit's samples at phases ``2 pi j / M`` and the detuning;
+    equations: the collocated equation (in the phase, so the period enters through ``w``) and
+    ``dot(tangent, (x, sigma) - predicted) = 0``. The tangent is the null vector of the
+    Jacobian ``[R_x, R_sigma]`` (``R_sigma`` by central differences).
+
+    """
+    from gear_ros.core.params import with_updates
+    lo, hi = sigma_range
+    s0 = lo if start_sigma is None else start_sigma
+    p0 = with_updates(plant, sigma=float(s0))
+    orbit = periodic_orbit(p0, ctrl, M=M)
+    if not orbit.converged:
+        raise ValueError(f'no periodic orbit at sigma = {s0:g} to start from')
+    Dh, k, _ = _fourier_matrices(M, 2.0 * math.pi)
+    c = np.cos(2.0 * math.pi * np.arange(M) / M)
+    scale = math.sqrt(M)
+
+    def F(u):
+        r, J = _phase_residual(plant, ctrl, u[:-1], u[-1], Dh, k, c)
+        d = 1e-7
+        rp, _ = _phase_residual(plant, ctrl, u[:-1], u[-1] + d, Dh, k, c)
+        rm, _ = _phase_residual(plant, ctrl, u[:-1], u[-1] - d, Dh, k, c)
+        return r, np.hstack([J, ((rp - rm) / (2 * d))[:, None]])
+
+    def tangent(A, prev=None):
+        # Null vector of the M x (M + 1) Jacobian, in scaled coordinates.
+        W = np.diag(np.r_[np.full(M, 1.0 / scale), 1.0])
+        _, _, vt = np.linalg.svd(A @ np.linalg.inv(W))
+        t = np.linalg.solve(W, vt[-1])
+        t = t / np.linalg.norm(W @ t)
+        if prev is not None and np.dot(W @ t, W @ prev) < 0:
+            t = -t
+        elif prev is None and t[-1] < 0:
+            t = -t
+        return t, W
+
+    u = np.r_[orbit.x, s0]
+    _, A = F(u)
+    tvec, W = tangent(A)
+    points = [u.copy()]
+    h = step
+    while len(points) < max_points:
+        pred = u + h * tvec
+        v = pred.copy()
+        ok = False
+        for _ in range(15):
+            r, A = F(v)
+            G = np.r_[r, np.dot(W @ tvec, W @ (v - pred))]
+            JJ = np.vstack([A, (W @ W @ tvec)[None, :]])
+            dv = np.linalg.solve(JJ, G)
+            v = v - dv
+            if np.max(np.abs(dv)) < tol * (1.0 + np.max(np.abs(v))):
+                ok = True
+                break
+        if not ok:
+            h *= 0.5
+            if h < 1e-6:
+                break
+            continue
+        tvec, _ = tangent(A, tvec)
+        u = v
+        points.append(u.copy())
+        h = min(step, 1.5 * h)
+        if not lo <= u[-1] <= hi:
+            break
+    pts = np.array(points)
+    sig = pts[:, -1]
+    amp, h1, mean = [], [], []
+    radius, leading, stable = [], [], []
+    for row in pts:
+        p = with_updates(plant, sigma=float(np.clip(row[-1], -0.6, 0.6)))
+        o = PeriodicOrbit(np.arange(M) * p.forcing_period / M, row[:-1], p.forcing_period, 0.0,
+                          True, 0)
+        amp.append(o.amplitude)
+        h1.append(o.first_harmonic)
+        mean.append(o.mean_level)
+        if stability:
+            mu = multipliers(p, ctrl, orbit=o).mu
+            radius.append(abs(mu[0]))
+            leading.append(mu[0])
+            stable.append(abs(mu[0]) < 1.0)
+    events = []
+    if stability:
+        for i in range(1, len(stable)):
+            if stable[i] != stable[i - 1]:
+                z = leading[i] if not stable[i] else leading[i - 1]
+                if abs(z.imag) > 1e-6 * abs(z):
+                    events.append((i, 'Neimark-Sacker'))
+                else:
+                    events.append((i, 'fold' if z.real > 0.0 else 'period-doubling'))
+    nan = np.full(len(points), np.nan)
+    return Branch(sig, np.array(amp), np.array(h1), np.array(mean),
+                  np.array(radius) if stability else nan,
+                  np.array(leading) if stability else nan.astype(complex),
+                  np.array(stable) if stability else np.zeros(len(points), bool), events)
+
+
+__all__ = ['Branch', 'Multipliers', 'PeriodicOrbit', 'continue_branch', 'classify_crossing', 'monodromy', 'multipliers',
            'orbit_stiffness', 'periodic_orbit']

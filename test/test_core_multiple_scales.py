@@ -203,3 +203,23 @@ def test_critical_gain_check_as_written():
     got = ms.critical_gain_check(plant, ctrl)
     assert got[0] == pytest.approx(lhs) and got[1] == pytest.approx(rhs)
     assert got[2] == (lhs < rhs)
+
+
+@pytest.mark.parametrize('g1', [0.2, 0.3])
+def test_harmonic_balance_about_the_shifted_equilibrium_tracks_the_orbits(g1):
+    """The first-harmonic peak of the exact orbits (continued in sigma) within 7 %."""
+    from gear_ros.core import floquet
+    plant, ctrl = load_scenario('baseline')
+    ctrl = with_updates(ctrl, g1=g1)
+    b = floquet.continue_branch(plant, ctrl, (-0.45, 0.3), start_sigma=-0.45, step=0.05,
+                                stability=False)
+    i = int(np.argmax(b.first_harmonic))
+    assert -0.45 < b.sigma[i] < 0.3                          # an interior peak
+    _, a_hb = ms.peak(plant, ctrl, 'harmonic_balance')
+    assert a_hb == pytest.approx(b.first_harmonic[i], rel=0.07)
+    # The forcing is the mesh-stiffness modulation of the shifted static force g(xe).
+    M, N, F, gamma = ms.coefficients(plant, ctrl, 0.0, 'harmonic_balance')
+    from gear_ros.core.stability import equilibrium
+    xe = equilibrium(plant, g1)
+    assert F == pytest.approx(plant.f - plant.kf * (plant.d1 * xe + plant.d2 * xe ** 3),
+                              abs=1e-14)

@@ -16,18 +16,20 @@ with a branch stable when ``N > 0`` and ``(M - 3 gamma a^2)(M - gamma a^2) + N^2
 Expanding its sextic, ``a^6 - 8M/(3 d2) a^4 + 16/(9 d2^2) (M^2 + N^2) a^2 - 16/(9 d2^2) F^2``,
 gives the same polynomial, and the stability condition divided by ``(2 w0)^2`` is the study's.
 
-``variant='harmonic_balance'`` is ours: one harmonic about the static equilibrium ``x_s``
-(``g(x_s) = f0``), at the forcing frequency ``w`` instead of ``w0``, with the quadratic term
-that the static load creates (``3 d2 x_s y^2``) folded into the cubic coefficient::
+``variant='harmonic_balance'`` is ours: one harmonic about the feedback-shifted equilibrium
+``xe`` (``(d1 - g1) xe + d2 xe^3 = f0``; ``xe = x_s`` without displacement feedback), at the
+forcing frequency ``w`` instead of ``w0``, with the quadratic term that the static load creates
+(``3 d2 xe y^2``) folded into the cubic coefficient through the mean and second harmonic it
+drives::
 
-    k = d1 + 3 d2 x_s^2,  M = w^2 - k + g1 cos(w tau_d) + g2 w sin(w tau_v)
-    N = eta w + g1 sin(w tau_d) - g2 w cos(w tau_v),   F = f - kf f0
-    gamma = 3 d2 / 4 - 5 (3 d2 x_s)^2 / (6 k)
+    k = d1 + 3 d2 xe^2,  M = w^2 - k + g1 cos(w tau_d) + g2 w sin(w tau_v)
+    N = eta w + g1 sin(w tau_d) - g2 w cos(w tau_v),   F = f - kf g(xe) = f - kf (f0 + g1 xe)
+    gamma = 3 d2 / 4 - (3 d2 xe)^2 (1 / (k - g1) - 1 / (6 k))
 
-The differences from the study: the static offset enters as ``x_s`` (0.464) not ``f0`` (0.215),
-and the mesh-stiffness modulation acting on the static deflection gives the forcing ``kf f0``,
-not ``kf f0 w0^2``. The numerical solution of the full equation decides between them
-(``gear-ros claims``).
+The differences from the study: the static offset enters as ``xe`` (0.464 without feedback)
+not ``f0`` (0.215), and the mesh-stiffness modulation acting on the static deflection gives
+the forcing ``kf g(xe)``, not ``kf f0 w0^2``. The numerical solution of the full equation
+decides between them (``gear-ros claims``).
 """
 from dataclasses import dataclass
 import math
@@ -80,13 +82,17 @@ def coefficients(plant, ctrl, sigma, variant='study'):
         N = np.full_like(sigma, 2.0 * w0 * mu - w0 * g2 * math.cos(w0 * tau_v)
                          + g1 * math.sin(w0 * tau_d))
         return M, N, plant.f0 * w0 ** 2 * plant.kf - plant.f, 0.75 * plant.d2
-    xs = plant.static_x
-    k = plant.d1 + 3.0 * plant.d2 * xs ** 2
+    from gear_ros.core.stability import equilibrium
+    xe = equilibrium(plant, g1)
+    k = plant.d1 + 3.0 * plant.d2 * xe ** 2
     w = w0 + sigma
     M = w ** 2 - k + g1 * np.cos(w * tau_d) + g2 * w * np.sin(w * tau_v)
     N = plant.eta * w + g1 * np.sin(w * tau_d) - g2 * w * np.cos(w * tau_v)
-    gamma = 0.75 * plant.d2 - 5.0 * (3.0 * plant.d2 * xs) ** 2 / (6.0 * k)
-    return M, N, plant.f - plant.kf * plant.f0, gamma
+    # Quadratic term 3 d2 xe y^2 eliminated through the mean (static stiffness k - g1, the
+    # feedback acts at zero frequency) and the second harmonic (stiffness k - 4 k near w^2 = k).
+    alpha2 = 3.0 * plant.d2 * xe
+    gamma = 0.75 * plant.d2 - alpha2 ** 2 * (1.0 / (k - g1) - 1.0 / (6.0 * k))
+    return M, N, plant.f - plant.kf * (plant.f0 + g1 * xe), gamma
 
 
 def roots(M, N, F, gamma):

@@ -371,23 +371,117 @@ def _claim6(cases):
                'N', 'N uncontrolled'))
 
 
+def proxy_misclassification(plant, ctrl, x_name, x_values, y_name, y_values):
+    """
+    Compare the study's equilibrium proxy ``N > 0`` with the exact characteristic roots.
+
+    Returns
+    -------
+    dict
+        ``share``: fraction of grid points where they disagree; ``proxy_stable_unstable``:
+        points the proxy calls stable that have roots right of the axis; ``proxy_unstable_stable``:
+        the converse; ``chart``: the exact :class:`stability.Chart`; ``N``: the proxy per point.
+
+    """
+    from gear_ros.core import stability
+    ch = stability.chart(plant, ctrl, x_name, x_values, y_name, y_values)
+    X, Y = np.meshgrid(ch.x, ch.y)
+    N = np.empty(X.shape)
+    for idx in np.ndindex(X.shape):
+        c = with_updates(ctrl, **{x_name: float(X[idx]), y_name: float(Y[idx])})
+        N[idx] = ms.coefficients(plant, c, 0.0, 'study')[1][0]
+    exact = ch.n_unstable == 0
+    proxy = N > 0.0
+    return {'share': float(np.mean(exact != proxy)),
+            'proxy_stable_unstable': int(np.sum(proxy & ~exact)),
+            'proxy_unstable_stable': int(np.sum(~proxy & exact)), 'chart': ch, 'N': N,
+            'points': int(exact.size)}
+
+
+def design_check_search(plant=None, gains=13, delays=17, reach=2.0):
+    """
+    Judge the study's quick design check with exact roots over gains and both delays.
+
+    Parameters
+    ----------
+    plant : PlantParams, optional
+        Default: the baseline plant.
+    gains : int
+        Grid points per gain over ``reach`` times the check's half-axes (``|g1| <= reach r``,
+        ``|g2| <= reach r / w0``, ``r^2`` its right-hand side).
+    delays : int
+        Grid points per delay over ``[0, 1] T``.
+    reach : float
+        How far beyond the check's ellipse the gains go.
+
+    Returns
+    -------
+    dict
+        ``settings``; ``passes``; ``stable``; ``pass_unstable`` (counterexamples to
+        sufficiency) and ``fail_stable`` (to necessity), each with ``examples`` (up to five
+        settings ``(g1, g2, tau_d_T, tau_v_T)``); ``sufficient`` and ``necessary``.
+
+    """
+    from gear_ros.core import stability
+    plant = plant or load_scenario('baseline')[0]
+    ctrl = ControllerParams()
+    lhs, rhs, _ = ms.critical_gain_check(plant, ControllerParams(g1=0.0, g2=0.0))
+    r = math.sqrt(rhs)
+    g1 = np.linspace(-reach * r, reach * r, gains)
+    g2 = np.linspace(-reach * r / plant.omega0, reach * r / plant.omega0, gains)
+    td = np.linspace(0.0, 1.0, delays)
+    G1, G2, TD, TV = (a.ravel() for a in np.meshgrid(g1, g2, td, td, indexing='ij'))
+    grid = {'g1': G1, 'g2': G2, 'tau_d_T': TD, 'tau_v_T': TV}
+    counts = stability.unstable_counts(plant, ctrl, G1.size, grid)
+    passes = G1 ** 2 + (plant.omega0 * G2) ** 2 < rhs
+    stable = counts == 0
+    out = {'settings': int(G1.size), 'passes': int(passes.sum()), 'stable': int(stable.sum()),
+           'rhs': rhs}
+    for key, mask in (('pass_unstable', passes & ~stable), ('fail_stable', ~passes & stable)):
+        idx = np.nonzero(mask)[0]
+        # The most convincing examples: the smallest gains (deepest inside / nearest the check).
+        order = idx[np.argsort(G1[idx] ** 2 + (plant.omega0 * G2[idx]) ** 2)]
+        if key == 'fail_stable':
+            order = order[::-1]
+        out[key] = {'count': int(idx.size), 'examples': [
+            (float(G1[i]), float(G2[i]), float(TD[i]), float(TV[i])) for i in order[:5]]}
+    out['sufficient'] = out['pass_unstable']['count'] == 0
+    out['necessary'] = out['fail_stable']['count'] == 0
+    return out
+
+
 def _claim_design(cases):
+    from gear_ros.core import stability
     rows = []
     agree = 0
     for name in SCENARIOS:
         c = cases[f'scenario {name}']
         lhs, rhs, holds = ms.critical_gain_check(c.plant, c.ctrl)
-        stable = c.N > 0 and c.bounded and c.peak['numeric'][1] < 3 * cases[
-            'scenario none'].peak['numeric'][1]
-        agree += holds == stable
-        rows.append((name, lhs, rhs, holds, c.N, stable))
+        exact = stability.equilibrium_stability(c.plant, c.ctrl).stable
+        agree += holds == exact
+        rows.append((name, lhs, rhs, holds, c.N, exact))
+    search = design_check_search()
+    suff, nec = search['sufficient'], search['necessary']
+    if suff and nec:
+        verdict = 'holds'
+    elif suff:
+        verdict = 'holds only as a conservative sufficient condition'
+    else:
+        verdict = 'does not hold'
+    ex = search['pass_unstable']['examples']
+    ex_text = '; '.join(f'g1 = {e[0]:.3g}, g2 = {e[1]:.3g}, tau_d = {e[2]:.3g} T, tau_v = '
+                        f'{e[3]:.3g} T' for e in ex[:2])
+    analytic = (
+        f'searched {search["settings"]} settings (gains up to twice the check\'s half-axes, both '
+        f'delays 0..1 T) with exact characteristic roots: {search["passes"]} pass the check, '
+        f'{search["pass_unstable"]["count"]} of those have an unstable equilibrium'
+        + (f' (e.g. {ex_text})' if ex else '') + f', so it is '
+        f'{"" if suff else "not "}sufficient; {search["fail_stable"]["count"]} settings fail it '
+        f'yet are stable, so it is {"" if nec else "not "}necessary.')
+    numeric = ('presets: ' + ', '.join(f'{r[0]} {"passes" if r[3] else "fails"} / '
+                                       f'{"stable" if r[5] else "unstable"}' for r in rows)
+               + f'; the check agrees with the exact verdict in {agree} of {len(rows)}.')
     return Claim(
         'design', 'Quick design check: g1^2 + (w0 g2)^2 < 4 w0^2 mu^2 + 9 d2^2 f0^4 avoids '
-                  'instability.',
-        'holds only as a conservative sufficient condition',
-        "the inequality bounds the feedback so that N > 0 for every delay; it rejects the study's "
-        'own recommended settings: '
-        + ', '.join(f'{r[0]} {"passes" if r[3] else "fails"}' for r in rows) + '.',
-        f'it agrees with the actual outcome (N > 0 and a bounded response of less than 3x the '
-        f'uncontrolled peak) in {agree} of {len(rows)} presets.',
-        rows, ('scenario', 'lhs', 'rhs', 'check passes', 'N', 'stable & small (numeric)'))
+                  'instability.', verdict, analytic, numeric,
+        rows, ('scenario', 'lhs', 'rhs', 'check passes', 'N', 'equilibrium stable (exact roots)'))

@@ -6,10 +6,13 @@ Benchmark exact stability: rightmost roots of one setting, 101 x 101 charts, mar
 2. A 101 x 101 stability chart in three planes (counts from the argument principle on the
    imaginary axis, boundary refined by Newton on the grid edges).
 3. Margins of the baseline setting along g1, g2, tau_d_T, tau_v_T.
+4. Floquet multipliers of the forced periodic orbit of several presets (orbit by Newton on its
+   Fourier collocation, timed apart; multipliers by collocation of the monodromy operator with
+   the convergence check), and the largest change between the last two resolutions.
 
 Timings are best of ``--repeats`` with ``time.perf_counter``; the machine is shared, so the
 load average is printed with every table. Targets: <= 5 ms per setting converged to 1e-10,
-<= 10 s per 101 x 101 chart on 2 cores.
+<= 10 s per 101 x 101 chart on 2 cores, <= 0.5 s per orbit's multipliers converged to 1e-6.
 """
 import argparse
 import math
@@ -17,6 +20,7 @@ import os
 import sys
 import time
 
+from gear_ros.core import floquet as fl
 from gear_ros.core import load_scenario, SCENARIOS
 from gear_ros.core import stability as st
 import numpy as np
@@ -79,6 +83,16 @@ def main():
            ['parameter', 'below', 'above', 'distance', 's (all four)'],
            [[k, f'{v.below:.6g}', f'{v.above:.6g}', f'{v.distance:.6g}', f'{sec:.2f}']
             for k, v in m.items()])
+    rows = []
+    for name in ('baseline', 'optimal', 'none', 'industrial', 'aerospace'):
+        plant, ctrl = load_scenario(name)
+        t_orbit, orbit = _best(lambda: fl.periodic_orbit(plant, ctrl), 1)
+        sec, mu = _best(lambda: fl.multipliers(plant, ctrl, orbit=orbit), args.repeats)
+        rows.append([name, f'{t_orbit:.2f}', f'{sec:.3f}', f'{mu.N}/{mu.M}',
+                     f'{mu.discrepancy:.1e}', f'{mu.radius:.6f}', mu.stable])
+    _table('Floquet multipliers of the forced orbit (target <= 0.5 s, converged to 1e-6)',
+           ['scenario', 'orbit s', 'multipliers s', 'N/M', 'agreement', '|mu| max', 'stable'],
+           rows)
     return 0
 
 

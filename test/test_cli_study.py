@@ -125,3 +125,18 @@ def test_figures_writes_the_study_set(tmp_path):
                             'effect_tau_d.png', 'effect_tau_v.png', 'time_none.png',
                             'time_optimal.png', 'time_poor.png'])
     assert all((tmp_path / n).stat().st_size > 20_000 for n in names)
+
+
+def test_claims_json_holds_every_claim_and_case():
+    data = json.loads(gear_ros('claims', '--json').stdout)
+    numbers = [c['number'] for c in data['claims']]
+    assert numbers == ['1', '2', '3', '4', '5', '6', 'design']
+    design = data['claims'][-1]
+    assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
+    assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']
+    labels = {c['label'] for c in data['cases']}
+    assert 'scenario none' in labels
+    none = next(c for c in data['cases'] if c['label'] == 'scenario none')
+    plant, ctrl = load_scenario('none')
+    assert none['peak']['study'][1] == pytest.approx(multiple_scales.peak(plant, ctrl,
+                                                                          'study')[1])

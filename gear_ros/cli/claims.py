@@ -15,6 +15,9 @@ def add_arguments(parser):
     parser.add_argument('--out', type=Path, help='write the report here (default: stdout)')
     parser.add_argument('--workers', type=int, default=None,
                         help='processes for the sweeps (default: one per core)')
+    parser.add_argument('--json', action='store_true',
+                        help='print every claim and case as one JSON object (the numbers the '
+                             'report and README figures are generated from)')
 
 
 def _fmt(value):
@@ -77,6 +80,35 @@ def render(claims, cases, seconds):
     return '\n'.join(out)
 
 
+def _plain(value):
+    """JSON-safe copy: numpy scalars to Python, NaN and inf to None, tuples to lists."""
+    import numpy as np
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def as_json(claims, cases, seconds):
+    """Return the claims and per-case numbers as a JSON-ready dict."""
+    return _plain({
+        'claims': [{'number': c.number, 'text': c.text, 'verdict': c.verdict,
+                    'analytic': c.analytic, 'numeric': c.numeric, 'header': list(c.header),
+                    'table': [list(r) for r in c.table]} for c in claims],
+        'cases': [{'label': label, 'peak': {k: list(v) for k, v in c.peak.items()},
+                   'jump_width': c.jump_width, 'N': c.N, 'bounded': c.bounded,
+                   'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()}}
+                  for label, c in cases.items()],
+        'seconds': seconds})
+
+
 def run(args):
     """Run the verb."""
     from gear_ros.core.study_check import check_claims
@@ -86,7 +118,16 @@ def run(args):
         raise UsageError(f'--workers must be at least 1, got {args.workers}')
     start = time.perf_counter()
     claims, cases = check_claims(progress=progress, workers=args.workers)
-    report = render(claims, cases, time.perf_counter() - start)
+    seconds = time.perf_counter() - start
+    if args.json:
+        import json
+        text = json.dumps(as_json(claims, cases, seconds))
+        if args.out is None:
+            print(text)
+        else:
+            args.out.write_text(text)
+        return 0
+    report = render(claims, cases, seconds)
     if args.out is None:
         print(report)
     else:

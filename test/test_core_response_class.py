@@ -1,8 +1,8 @@
 """Response classes and harmonic content: synthetic signals, a chaotic Duffing, the gear."""
 import math
 
-from gear_ros.core import load_scenario, solve
 from gear_ros.core import floquet as fl
+from gear_ros.core import load_scenario, solve
 from gear_ros.core import response_class as rc
 import numpy as np
 import pytest
@@ -42,7 +42,7 @@ def test_period_two_and_quasi_periodic_signals():
 
 
 def test_ueda_duffing_is_chaotic():
-    """x'' + 0.05 x' + x^3 = 7.5 cos t: Ueda's chaotic attractor."""
+    """Ueda's chaotic attractor: x'' + 0.05 x' + x^3 = 7.5 cos t."""
     def rhs(t, z):
         return [z[1], -0.05 * z[1] - z[0] ** 3 + 7.5 * math.cos(t)]
     t = np.arange(0.0, 250 * 2 * math.pi, 0.02)

@@ -59,6 +59,7 @@ class LinearDDE:
     delays: tuple = ()
     coefficients: tuple = ()
     _merged: tuple = field(init=False, repr=False, compare=False, default=())
+    _norms: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self):
         A0 = np.atleast_2d(np.asarray(self.A0, dtype=float)).copy()
@@ -84,7 +85,10 @@ class LinearDDE:
         if not np.all(np.isfinite(A0)):
             raise ValueError('A0 must be finite')
         taus = tuple(sorted(merged))
-        object.__setattr__(self, '_merged', (A0, taus, tuple(merged[t] for t in taus)))
+        mats = tuple(merged[t] for t in taus)
+        object.__setattr__(self, '_merged', (A0, taus, mats))
+        object.__setattr__(self, '_norms', tuple(float(np.linalg.norm(A, 2))
+                                                 for A in (A0,) + mats))
 
     @property
     def n(self):
@@ -107,9 +111,9 @@ class LinearDDE:
         ``|lambda| <= ||A0|| + sum_j ||A_j|| exp(-real_part tau_j)`` (spectral norms).
 
         """
-        A0, taus, mats = self._merged
-        return float(np.linalg.norm(A0, 2) + sum(
-            np.linalg.norm(A, 2) * math.exp(-real_part * t) for t, A in zip(taus, mats)))
+        taus, norms = self._merged[1], self._norms
+        return float(norms[0] + sum(n * math.exp(-real_part * t)
+                                    for t, n in zip(taus, norms[1:])))
 
     def delta(self, lam):
         """
@@ -305,7 +309,8 @@ def _candidates(system, N, count):
     disc = 2.0 * max(system.radius(), 0.25 * N / system.tau_max)
     ev = ev[np.abs(ev) <= disc]
     ev = ev[np.argsort(-ev.real, kind='stable')][:max(2 * count, 8)]
-    roots, ok = polish(system, ev)
+    # Newton from a resolved eigenvalue converges in a few steps; the rest are spurious.
+    roots, ok = polish(system, ev, maxiter=12)
     roots = _unique(roots[ok])
     return roots[np.abs(roots) <= disc], disc
 

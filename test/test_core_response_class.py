@@ -36,7 +36,7 @@ def test_period_two_and_quasi_periodic_signals():
     t, x, v = _signal([(0.2, 0.5)])
     r = rc.classify(t, x, v, T)
     assert r.kind == 'period-n' and r.period == 2
-    t, x, v = _signal([(0.2, math.sqrt(2.0))])
+    t, x, v = _signal([(0.2, math.sqrt(2.0)), (0.15, math.sqrt(3.0))])
     r = rc.classify(t, x, v, T)
     assert r.kind == 'quasi-periodic' and not r.steady
 

@@ -106,7 +106,7 @@ def test_claims_report_covers_every_claim(tmp_path):
     report = tmp_path / 'claims.md'
     gear_ros('claims', '--out', report)
     text = report.read_text()
-    for number in ('1', '2', '3', '4', '5', '6', 'design'):
+    for number in ('1', '2', '3', '4', '5', '6', '7', '8', 'design'):
         assert f'## Claim {number}: ' in text
     verdicts = [ln.split(': ', 1)[1] for ln in text.splitlines() if ln.startswith('## Claim')]
     assert set(verdicts) <= {'holds', 'partly holds', 'does not hold',
@@ -130,7 +130,7 @@ def test_figures_writes_the_study_set(tmp_path):
 def test_claims_json_holds_every_claim_and_case():
     data = json.loads(gear_ros('claims', '--json').stdout)
     numbers = [c['number'] for c in data['claims']]
-    assert numbers == ['1', '2', '3', '4', '5', '6', 'design']
+    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design']
     design = data['claims'][-1]
     assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
     assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']

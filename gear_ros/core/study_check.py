@@ -151,7 +151,8 @@ def check_claims(progress=_no_progress, workers=None):
     cases = evaluate_many(jobs, progress, workers)
 
     claims = [_claim1(cases), _claim2(cases), _claim3(cases), _claim4(cases, tau_grid),
-              _claim5(), _claim6(cases), _claim_design(cases)]
+              _claim5(), _claim6(cases), _claim_tau_v(), _claim_optimal(cases),
+              _claim_design(cases)]
     return claims, cases
 
 
@@ -369,6 +370,52 @@ def _claim6(cases):
         'this model; they are read as "lower peak, more first-harmonic damping".',
         rows, ('scenario', 'claimed', 'peak reduction % (formula)', 'peak reduction % (numeric)',
                'N', 'N uncontrolled'))
+
+
+def _claim_tau_v(taus=np.linspace(0.5, 0.75, 26)):
+    """Exact spectral abscissa along tau_v over the study's range, for its g2 < 0 presets."""
+    from gear_ros.core import stability
+    rows = []
+    for name in SCENARIOS:
+        plant, ctrl = load_scenario(name)
+        if not (ctrl.enabled and ctrl.g2 < 0.0):
+            continue
+        b = stability.batch_roots(plant, ctrl, taus.size, {'tau_v_T': taus})
+        a = b.abscissa
+        rows.append((name, ctrl.g2, float(a[0]), float(a[-1]), bool(np.all(np.diff(a) < 0)),
+                     bool(np.all(b.n_unstable == 0))))
+    improves = [r[4] for r in rows]
+    verdict = ('holds' if all(improves) else 'partly holds' if any(improves)
+               else 'does not hold')
+    return Claim(
+        '7', 'Longer velocity delays improve stability (tau_v in T/2..3T/4, g2 < 0).', verdict,
+        'not a claim the formula decides (N only): judged by exact characteristic roots.',
+        'spectral abscissa of the equilibrium (more negative = more stable) from tau_v = T/2 to '
+        '3T/4: ' + ', '.join(f'{r[0]} {r[2]:+.4f} -> {r[3]:+.4f} ('
+                             f'{"decreases throughout" if r[4] else "not monotone"}'
+                             f'{", stable throughout" if r[5] else ", unstable somewhere"})'
+                             for r in rows) + '.',
+        rows, ('scenario', 'g2', 'abscissa at T/2', 'abscissa at 3T/4', 'decreasing',
+               'stable throughout'))
+
+
+def _claim_optimal(cases):
+    """Compare the 'optimal' preset's numeric peak with every other controlled case."""
+    opt = cases['scenario optimal'].peak['numeric'][1]
+    others = [(label, c.peak['numeric'][1]) for label, c in cases.items()
+              if label != 'scenario optimal' and c.ctrl.enabled and c.bounded
+              and math.isfinite(c.peak['numeric'][1])]
+    lower = sorted([(lab, a) for lab, a in others if a < opt], key=lambda r: r[1])
+    verdict = 'holds' if not lower else 'does not hold'
+    rows = [('scenario optimal', opt)] + lower[:8]
+    return Claim(
+        '8', "The 'optimal' setting (g1 = 0.2, g2 = -0.2, tau_d = T/4, tau_v = T/2) minimises "
+             'the vibration.', verdict,
+        f'formula peak at the optimal setting: {cases["scenario optimal"].peak["study"][1]:.4g}.',
+        f'numeric peak {opt:.4g}; of {len(others)} other controlled settings evaluated, '
+        f'{len(lower)} have a lower peak'
+        + (': ' + ', '.join(f'{lab} {a:.4g}' for lab, a in lower[:5]) if lower else '') + '.',
+        rows, ('setting', 'numeric peak'))
 
 
 def proxy_misclassification(plant, ctrl, x_name, x_values, y_name, y_values):

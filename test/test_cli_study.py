@@ -106,7 +106,7 @@ def test_claims_report_covers_every_claim(tmp_path):
     report = tmp_path / 'claims.md'
     gear_ros('claims', '--out', report)
     text = report.read_text()
-    for number in ('1', '2', '3', '4', '5', '6', 'design'):
+    for number in ('1', '2', '3', '4', '5', '6', '7', '8', 'design'):
         assert f'## Claim {number}: ' in text
     verdicts = [ln.split(': ', 1)[1] for ln in text.splitlines() if ln.startswith('## Claim')]
     assert set(verdicts) <= {'holds', 'partly holds', 'does not hold',
@@ -139,3 +139,18 @@ def test_bringup_accepts_a_params_file_with_plant_loop_settings(tmp_path):
     path.write_text('/**:\n  ros__parameters:\n    max_lag: 0.0\n')
     with pytest.raises(UsageError, match='max_lag=0 must be >= 0.001'):
         bringup.check(parser.parse_args(['--scenario', str(path)]))
+
+
+def test_claims_json_holds_every_claim_and_case():
+    data = json.loads(gear_ros('claims', '--json').stdout)
+    numbers = [c['number'] for c in data['claims']]
+    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design']
+    design = data['claims'][-1]
+    assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
+    assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']
+    labels = {c['label'] for c in data['cases']}
+    assert 'scenario none' in labels
+    none = next(c for c in data['cases'] if c['label'] == 'scenario none')
+    plant, ctrl = load_scenario('none')
+    assert none['peak']['study'][1] == pytest.approx(multiple_scales.peak(plant, ctrl,
+                                                                          'study')[1])

@@ -83,10 +83,11 @@ class PlantLoop:
     ``publish(k, x, v, u, xm, vm, u_cmd)``: send the state at step ``k`` (``u``: the force
     held over the step that ended there, ``u_cmd`` the command behind it, both 0 at a start;
     ``xm, vm``: the sensor's measurement of the state, what the controller gets).
-    ``chains``: ``(SensorParams, ActuatorParams, LoadParams, seed)``, None for ideal ones. ``poll()``: hand every command queued by the transport to
-    :meth:`accept` (realtime and fast: the loop calls it before each step). ``subscribers()``:
-    matched state subscriptions. ``log(level, text)``, level ``'info'``, ``'warning'`` or
-    ``'error'``: rate-limited here already (never per step).
+    ``chains``: ``(SensorParams, ActuatorParams, LoadParams, seed)``, None for ideal ones.
+    ``poll()``: hand every command queued by the transport to :meth:`accept` (realtime and
+    fast: the loop calls it before each step). ``subscribers()``: matched state subscriptions.
+    ``log(level, text)``, level ``'info'``, ``'warning'`` or ``'error'``: rate-limited here
+    already (never per step).
     """
 
     def __init__(self, plant, timing, clock, publish, poll=_nothing, subscribers=_no_subscribers,

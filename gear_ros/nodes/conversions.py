@@ -10,9 +10,10 @@ stamped ``t_k``: ``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``, ``effort[0
 the plant held over the step that *ended* at ``t_k``, i.e. over ``[t_k - dt, t_k)`` (0 for the
 first state after a start or reset: the applied force plus the random load); ``position[1]``,
 ``velocity[1]``: the sensor's measurement of the state (the controller's input; equal to the
-state with the ideal sensor), ``effort[1]``: the command behind ``effort[0]``. The state is published when ``t_k`` is reached, before the force for
-the step starting at ``t_k`` is known (a controller without lookahead needs ``x(t_k)`` to
-compute it), so the force applied over ``[t_k, t_k + dt)`` is the ``effort`` of the next state.
+state with the ideal sensor), ``effort[1]``: the command behind ``effort[0]``. The state is
+published when ``t_k`` is reached, before the force for the step starting at ``t_k`` is known
+(a controller without lookahead needs ``x(t_k)`` to compute it), so the force applied over
+``[t_k, t_k + dt)`` is the ``effort`` of the next state.
 
 ``/gear/feedback_force`` (``sensor_msgs/JointState``), stamped with the sim time ``t_j`` the
 force is valid for (held over ``[t_j, t_j + dt)``): ``effort[0] = u``; ``position[0]`` and

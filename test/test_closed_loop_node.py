@@ -440,3 +440,29 @@ def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         'plant: error: GEAR_ROS_CPUS=0,999: CPU 999 is not available to this process '
         f'(available: {",".join(map(str, sorted(os.sched_getaffinity(0))))})']
+
+
+def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
+    # Sensor, actuator and load in the loop over DDS: the plant measures, the controller gets
+    # only the measurement, the plant holds actuator + load; the same as solve_loop.
+    from dataclasses import fields
+    from gear_ros.loop.offline import solve_loop
+    from gear_ros.loop.presets import preset
+    sensor, actuator, load = preset('lab')
+    chain_params = {'seed': 5}
+    for prefix, params in (('sensor.', sensor), ('actuator.', actuator), ('load.', load)):
+        chain_params.update({prefix + f.name: getattr(params, f.name) for f in fields(params)})
+    with closed_loop(ros_context, {'mode': 'lockstep', **chain_params}) as (
+            plant, ctrl, p, c, obs):
+        n = int(math.ceil(6 * p.forcing_period / DT))
+        assert wait_until(lambda: plant.k >= n)
+        assert wait_until(lambda: max(by_step(obs.states), default=-1) >= n)
+    ref = solve_loop(p, c, sensor, actuator, load, t_end=n * DT, seed=5)
+    states = by_step(obs.states)
+    x, v, effort = complete(states, n)
+    assert np.array_equal(x, ref.x) and np.array_equal(v, ref.v)
+    xm = np.array([states[k].position[1] for k in range(n + 1)])
+    assert np.array_equal(xm, ref.x_measured) and not np.array_equal(xm, ref.x)
+    assert np.array_equal(effort[1:], (ref.u_applied + ref.load)[:n])
+    command = np.array([states[k + 1].effort[1] for k in range(n)])
+    assert np.array_equal(command, ref.u_command[:n])

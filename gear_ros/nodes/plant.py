@@ -9,7 +9,9 @@ step holding it. Pacing (``mode``: realtime, lockstep, fast), late commands, the
 ``command_timeout`` fallback, stall pauses (``max_lag``), the start gate, resets and divergence
 are the loop's (:mod:`gear_ros.loop.plant_loop`, where they are documented and tested on a fake
 clock); this node only wires them to ROS: parameters (every ``PlantParams`` and
-``PlantTiming`` field, ``dt`` and ``mode`` read-only), topics, QoS, messages, threads.
+``PlantTiming`` field, ``dt`` and ``mode`` read-only; the sensor, actuator and load chains as
+``sensor.*``, ``actuator.*``, ``load.*`` and ``seed``, ideal by default), topics, QoS,
+messages, threads.
 
 Threads: in ``realtime`` and ``fast`` a loop thread runs the schedule and takes the force
 commands from the subscription itself (arrival time from the middleware's receive stamp; no
@@ -35,8 +37,12 @@ import time
 from gear_ros import topics
 from gear_ros.core import PlantParams, PlantTiming, validate_plant, validate_timing
 from gear_ros.loop import PlantLoop, WallClock
+from gear_ros.loop.actuator import ActuatorParams, validate_actuator
 from gear_ros.loop.identity import parse_force_sender
+from gear_ros.loop.load import LoadParams, validate_load
+from gear_ros.loop.offline import ChainSeed, validate_seed
 from gear_ros.loop.plant_loop import RESEND_S
+from gear_ros.loop.sensor import SensorParams, validate_sensor
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, GEAR_QOS
@@ -48,8 +54,23 @@ DIAGNOSTICS_S = 1.0       # wall seconds between /diagnostics messages
 LEVELS = {'ok': conversions.OK, 'warn': conversions.WARN, 'error': conversions.ERROR}
 
 
+# Parameter groups: the model and the loop timing, and the chains under their namespaces.
+GROUPS = {'plant': PlantParams, 'timing': PlantTiming,
+          'sensor': (SensorParams, None, 'sensor.'),
+          'actuator': (ActuatorParams, None, 'actuator.'),
+          'load': (LoadParams, None, 'load.'), 'seed': ChainSeed}
+
+
 def _validate(snapshot):
-    return validate_plant(snapshot['plant']) + validate_timing(snapshot['timing'])
+    plant = snapshot['plant']
+    return (validate_plant(plant) + validate_timing(snapshot['timing'])
+            + validate_sensor(snapshot['sensor'], plant.dt)
+            + validate_actuator(snapshot['actuator'], plant.dt)
+            + validate_load(snapshot['load'], plant.kf) + validate_seed(snapshot['seed']))
+
+
+def _chains(snapshot):
+    return (snapshot['sensor'], snapshot['actuator'], snapshot['load'], snapshot['seed'].seed)
 
 
 def _taken_by_the_loop(msg):
@@ -61,8 +82,7 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('gear_plant', **kwargs)
-        self._gate = ParamGate(self, {'plant': PlantParams, 'timing': PlantTiming}, _validate,
-                               self._on_params)
+        self._gate = ParamGate(self, GROUPS, _validate, self._on_params)
         plant, timing = self._gate.snapshot['plant'], self._gate.snapshot['timing']
         self._mode = timing.mode
         self._dt = plant.dt
@@ -80,7 +100,7 @@ class PlantNode(Node):
                                                DIAGNOSTICS_QOS)
         self.loop = PlantLoop(plant, timing, WallClock(), self._publish, poll=self._take_forces,
                               subscribers=self._state_pub.get_subscription_count,
-                              log=runtime.loop_logger(self))
+                              log=runtime.loop_logger(self), chains=_chains(self._gate.snapshot))
         self._force_sub = self.create_subscription(
             conversions.FORCE_MSG, topics.FEEDBACK_FORCE,
             self._on_force if self._mode == 'lockstep' else _taken_by_the_loop, GEAR_QOS)
@@ -187,10 +207,10 @@ class PlantNode(Node):
 
     # ---- executor callbacks ----
     def _on_params(self, snapshot, names):
-        merged = {**vars(snapshot['plant']), **vars(snapshot['timing'])}
         self.get_logger().info('parameters changed: ' + ', '.join(
-            f'{n} = {merged[n]}' for n in names) + ' (from the next step)')
+            f'{n} = {self.get_parameter(n).value}' for n in names) + ' (from the next step)')
         self.loop.set_params(snapshot['plant'], snapshot['timing'])
+        self.loop.set_chains(snapshot['sensor'], snapshot['actuator'], snapshot['load'])
         if self._mode == 'lockstep':
             self.loop.boundary()
             self.loop.lockstep_advance()

@@ -2,6 +2,7 @@
 import json
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -154,3 +155,26 @@ def test_claims_json_holds_every_claim_and_case():
     plant, ctrl = load_scenario('none')
     assert none['peak']['study'][1] == pytest.approx(multiple_scales.peak(plant, ctrl,
                                                                           'study')[1])
+
+
+def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):
+    import argparse
+    from gear_ros.cli import bringup, UsageError
+    parser = argparse.ArgumentParser()
+    bringup.add_arguments(parser)
+    lab = bringup.chain_parameters(parser.parse_args(['--chains', 'lab']))
+    assert lab['sensor.filter_order'] == 2 and lab['seed'] == 0 and lab['actuator.u_max'] > 0
+    path = tmp_path / 'chains.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    g1: 0.2\n    sensor.noise_rms: 0.01\n'
+                    '    seed: 9\n')
+    mine = bringup.chain_parameters(parser.parse_args(['--chains', str(path)]))
+    assert mine['sensor.noise_rms'] == 0.01 and mine['seed'] == 9
+    assert mine['actuator.u_max'] == 0.0                   # not named: ideal
+    for text, why in [('    sensor.noise: 0.01\n', "unknown parameter 'sensor.noise'"),
+                      ('    sensor.noise_rms: 1\n', 'must be a floating-point value'),
+                      ('    sensor.dropout: 1.5\n', 'dropout=1.5 is outside')]:
+        path.write_text('/**:\n  ros__parameters:\n' + text)
+        with pytest.raises(UsageError, match=re.escape(why)):
+            bringup.chain_parameters(parser.parse_args(['--chains', str(path)]))
+    with pytest.raises(UsageError, match='not a chain preset'):
+        bringup.chain_parameters(parser.parse_args(['--chains', 'nope']))

@@ -34,6 +34,10 @@ def add_arguments(parser):
                         help='plant pacing (default realtime)')
     parser.add_argument('--rate', type=float, metavar='HZ',
                         help='realtime steps per wall second (default: the plant default, 1000)')
+    parser.add_argument('--chains', metavar='lab|degraded|FILE.yaml',
+                        help='sensor, actuator and load chains for the plant: a preset, or a '
+                             'params file with sensor.*, actuator.*, load.*, seed (default: '
+                             'ideal)')
     parser.add_argument('--record', metavar='FILE.mcap', help='also record the run to MCAP')
     parser.add_argument('--rerun', metavar='FILE.rrd', help='also save a Rerun recording')
     parser.add_argument('--duration', type=float, metavar='S',
@@ -86,6 +90,7 @@ def check(args):
         raise UsageError('--record and --rerun must be different files')
     _check_log_dir(args.log_dir)
     loop_cpus(args)
+    chain_parameters(args)
     import os
     from gear_ros.rosenv import network_settings
     try:
@@ -93,6 +98,27 @@ def check(args):
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from None
     return path
+
+
+def chain_parameters(args):
+    """Return the plant's chain parameters that ``--chains`` asks for (raises UsageError)."""
+    value = getattr(args, 'chains', None)
+    if value is None:
+        return {}
+    from gear_ros.core import load_scenario, read_params_file
+    from gear_ros.loop import presets
+    plant, _ = load_scenario(args.scenario)
+    try:
+        if value in presets.PRESETS:
+            chains = presets.preset(value)
+            return presets.chain_parameters(*chains)
+        if not Path(value).is_file():
+            raise ValueError(f'not a chain preset ({", ".join(presets.PRESETS)}) nor a file')
+        chains = presets.chains_from_parameters(read_params_file(value), plant.dt, plant.kf,
+                                                source=value)
+        return presets.chain_parameters(*chains)
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'--chains {value}: {exc}') from None
 
 
 def loop_cpus(args):
@@ -126,7 +152,7 @@ def run(args):
     from gear_ros.nodes.runtime import StopSignals
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
                    rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args),
-                   stop_with_parent=True)
+                   plant_params=chain_parameters(args), stop_with_parent=True)
     exited = None
     with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
         try:

@@ -150,3 +150,54 @@ def yaml_fragment(name, units=DEFAULT_UNITS, seed=0):
                 text = repr(float(value))
             lines.append(f'    {pre}.{key}: {text}')
     return '\n'.join(lines) + '\n'
+
+
+CHAIN_GROUPS = (('sensor.', SensorParams), ('actuator.', ActuatorParams), ('load.', LoadParams))
+
+
+def chain_parameters(sensor, actuator, load, seed=0):
+    """Return the flat ROS parameters (``sensor.*``, ``actuator.*``, ``load.*``, ``seed``)."""
+    from dataclasses import fields
+    out = {'seed': int(seed)}
+    for (prefix, _), params in zip(CHAIN_GROUPS, (sensor, actuator, load)):
+        out.update({prefix + f.name: getattr(params, f.name) for f in fields(params)})
+    return out
+
+
+def chains_from_parameters(values, dt, kf=0.0, source='parameters'):
+    """
+    Return validated ``(sensor, actuator, load, seed)`` from flat chain parameters.
+
+    Names outside the chains are ignored (a params file may hold the model too); a bad name
+    under a chain's namespace, a bad type or value raises ``ValueError`` naming ``source``.
+    """
+    from dataclasses import fields
+    from gear_ros.loop.actuator import validate_actuator
+    from gear_ros.loop.load import validate_load
+    from gear_ros.loop.offline import ChainSeed, validate_seed
+    from gear_ros.loop.sensor import validate_sensor
+    errors, built = [], []
+    for prefix, cls in CHAIN_GROUPS:
+        names = {f.name: f for f in fields(cls)}
+        kw = {}
+        for key, value in values.items():
+            if not key.startswith(prefix):
+                continue
+            name = key[len(prefix):]
+            f = names.get(name)
+            if f is None:
+                errors.append(f'unknown parameter {key!r}')
+            elif isinstance(f.default, float) and (isinstance(value, bool)
+                                                   or not isinstance(value, float)):
+                errors.append(f'{key} must be a floating-point value, got {value!r}')
+            else:
+                kw[name] = value
+        built.append(cls(**kw))
+    seed = ChainSeed(values.get('seed', 0))
+    if not errors:
+        sensor, actuator, load = built
+        errors = (validate_sensor(sensor, dt) + validate_actuator(actuator, dt)
+                  + validate_load(load, kf) + validate_seed(seed))
+    if errors:
+        raise ValueError(f'{source}: ' + '; '.join(errors))
+    return (*built, seed.seed)

@@ -466,3 +466,29 @@ def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
     assert np.array_equal(effort[1:], (ref.u_applied + ref.load)[:n])
     command = np.array([states[k + 1].effort[1] for k in range(n)])
     assert np.array_equal(command, ref.u_command[:n])
+
+
+def test_a_stray_state_from_ros2_topic_pub_changes_nothing(ros_context):
+    # The issue's `ros2 topic pub --once /gear/state ... {stamp: {sec: 10000}}`: a hand-made
+    # state from another node while the loop runs. The controller follows its plant run and
+    # ignores it (no back-fill, no restart), so the run stays the offline one.
+    stray = rclpy.create_node('stray', context=ros_context)
+    pub = stray.create_publisher(conversions.STATE_MSG, topics.STATE, GEAR_QOS)
+    msg = conversions.STATE_MSG(position=[0.5], velocity=[0.0], effort=[0.0])
+    msg.header.stamp.sec = 10000
+    try:
+        with closed_loop(ros_context, {'mode': 'lockstep'}) as (plant, ctrl, p, c, obs):
+            n = int(math.ceil(6 * p.forcing_period / DT))
+            assert wait_until(lambda: plant.k >= 200)
+            commands = ctrl.stats['commands']
+            pub.publish(msg)
+            assert wait_until(lambda: ctrl.stats['foreign_states'] >= 1)
+            assert wait_until(lambda: plant.k >= n)
+            assert wait_until(lambda: n in by_step(obs.states))   # (the stray one is there)
+            assert ctrl.stats['restarts'] == 0 and ctrl.stats['ahead_states'] == 0
+            assert ctrl.stats['commands'] - commands < n     # one per step, nothing back-filled
+    finally:
+        stray.destroy_node()
+    ref = solve(p, c, t_end=n * DT, control='sampled')
+    x, _, _ = complete(by_step(obs.states), n)
+    assert np.array_equal(x, ref.x)

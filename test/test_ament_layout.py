@@ -21,7 +21,8 @@ def test_share_holds_real_directories_of_file_links(tmp_path):
     for folder in ('config', 'launch'):
         assert (share / folder).is_dir() and not (share / folder).is_symlink()
     expected = {'package.xml', 'launch/gear_sim_launch.py'} | {
-        f'config/{p.name}' for p in (REPO / 'config').glob('*.yaml')}
+        f'config/{p.name}' for pattern in ('*.yaml', '*.xml')
+        for p in (REPO / 'config').glob(pattern)}
     assert walked(share) == expected
     for rel in expected:
         assert (share / rel).resolve() == (REPO / rel).resolve()

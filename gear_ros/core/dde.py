@@ -437,18 +437,41 @@ class DDEStepper:
         """Return to t = 0 and the initial constant history."""
         self._hist = _History(self._plant, self._ctrl, self._x0, self._v0)
         self._S = np.array([0.0, self._x0, self._v0, 0.0, RUNNING])
+        self._phi = 0.0
         self._P = pack(self._plant, self._ctrl)
         self.message = 'running'
 
-    def set_params(self, plant=None, ctrl=None):
-        """Use new parameters from the next step (``dt`` and ``max_delay_T`` are fixed)."""
+    def set_params(self, plant=None, ctrl=None, keep_phase=False):
+        """
+        Use new parameters from the next step (``dt`` and ``max_delay_T`` are fixed).
+
+        The forcing is ``cos(w t + phi)`` with ``t = k dt``. ``keep_phase=False`` (the
+        default, as before) keeps ``phi``, so a change of ``sigma`` (of ``w``) jumps the
+        forcing phase at the current step; ``keep_phase=True`` moves ``phi`` so that the
+        phase ``w t + phi`` is continuous at the current step: a frequency that changes from
+        step to step then integrates its phase (a speed ramp).
+        """
         plant = plant or self._plant
         ctrl = ctrl or self._ctrl
         _check(plant, ctrl, 'sampled')
         if plant.dt != self._plant.dt or ctrl.max_delay_T != self._ctrl.max_delay_T:
             raise ValueError('dt and max_delay_T are fixed for the life of a stepper')
+        if keep_phase and plant.omega != self._plant.omega:
+            t = self._S[SK] * plant.dt
+            self._phi = math.remainder(self._phi + (self._plant.omega - plant.omega) * t,
+                                       2.0 * math.pi)
         self._plant, self._ctrl = plant, ctrl
-        self._P = pack(plant, ctrl)
+        self._P = pack(plant, ctrl, self._phi)
+
+    @property
+    def phi(self):
+        """Return the forcing phase offset ``phi`` in ``cos(w t + phi)`` (0 unless moved)."""
+        return self._phi
+
+    @property
+    def phase(self):
+        """Return the forcing phase ``w t + phi`` at the current step, in ``[-pi, pi]``."""
+        return math.remainder(self._plant.omega * self.t + self._phi, 2.0 * math.pi)
 
     def step(self, u=None):
         """Advance one step; ``u`` given: hold that external force over the step."""

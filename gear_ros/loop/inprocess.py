@@ -33,11 +33,12 @@ class InProcessLoop:
     in which the controller handles nothing. ``controller=False``: no controller (open loop;
     commands can be injected with :meth:`inject_force`). ``states`` collects every
     ``(k, x, v, u)`` the plant published; ``logs`` every ``(level, text)`` of either side.
+    ``profile``: an operating profile the plant plays (:mod:`gear_ros.loop.profiles`).
     """
 
     def __init__(self, plant, ctrl, timing=PlantTiming(), ctrl_timing=ControllerTiming(),
                  clock=None, state_latency=0.0, force_latency=0.0, plant_stalls=None,
-                 controller_stalls=(), controller=True):
+                 controller_stalls=(), controller=True, profile=None):
         self.clock = clock or FakeClock()
         self.t0 = self.clock.now()
         self.state_latency, self.force_latency = state_latency, force_latency
@@ -53,7 +54,8 @@ class InProcessLoop:
         self._sending_at = self.t0
         self.plant = PlantLoop(plant, timing, self.clock, self._on_publish, poll=self._poll,
                                subscribers=lambda: 1 if controller else 0,
-                               log=lambda level, text: self.logs.append(('plant', level, text)))
+                               log=lambda level, text: self.logs.append(('plant', level, text)),
+                               profile=profile)
         self.controller = None
         if controller:
             self.controller = ControllerLoop(

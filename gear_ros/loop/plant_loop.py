@@ -26,6 +26,12 @@ the first step is there and ``wait_for_subscribers`` state subscribers are match
 ``wait_for_controller`` seconds. Parameter changes (:meth:`PlantLoop.set_params`) apply from
 the next step on (the run goes on, history and all); a reset (:meth:`PlantLoop.request_reset`),
 or a parameter change after a divergence, restarts from the initial state at ``t = 0``.
+An operating profile (``profile``, :mod:`gear_ros.loop.profiles`) sets ``sigma``, ``f0``, ``f``
+and ``kf`` at every step boundary (the values of the step's midpoint; a change of ``sigma``
+keeps the forcing phase continuous); a parameter change then sets the other fields (the
+profile's base), and a reset restarts the profile at ``t = 0``. Without a profile nothing
+changes (runs are bit for bit those of before). The diagnostics carry the current ``sigma``,
+``f0``, ``f``, ``kf``, forcing phase and profile segment.
 Divergence (``|x| > x_limit`` or non-finite) stops the
 integration until a reset; nothing non-finite is ever published.
 
@@ -45,6 +51,7 @@ from gear_ros.core import DDEStepper, NO_CONTROL
 from gear_ros.core.params import AUTO, MIN_LAG_S, RESYNC_S
 from gear_ros.loop.commands import AHEAD, CommandQueue, LEADS_KEPT
 from gear_ros.loop.identity import new_run_id, PartnerGate, PlantIdentity
+from gear_ros.loop.profiles import ProfilePlayer
 import numpy as np
 
 RESEND_S = 0.2            # lockstep: re-send the current state when no progress for this long
@@ -80,8 +87,12 @@ class PlantLoop:
     """
 
     def __init__(self, plant, timing, clock, publish, poll=_nothing, subscribers=_no_subscribers,
-                 log=_no_log, run_id=None):
+                 log=_no_log, run_id=None, profile=None):
         self.clock = clock
+        # An operating profile (gear_ros.loop.profiles) sets sigma/f0/f/kf per step.
+        self.player = None if profile is None else ProfilePlayer(profile, plant)
+        if self.player is not None:
+            plant = self.player.plant_for_step(0)
         self.run_id = run_id or new_run_id()
         self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
         self.gate = PartnerGate(clock, log, 'controller')
@@ -181,6 +192,9 @@ class PlantLoop:
                 self._base = None
             self.timing = timing
             self.commands.command_timeout = timing.command_timeout
+            if self.player is not None:
+                self.player.rebase(plant)
+                plant = self.player.plant_for_step(self.stepper.k) or plant
             if plant != self.plant:
                 self.plant = plant
                 self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
@@ -193,11 +207,19 @@ class PlantLoop:
             restart = True
         if restart:
             self.restart()
+        elif self.player is not None and self.stepper.status == 'running':
+            plant = self.player.plant_for_step(self.stepper.k)
+            if plant is not None and plant != self.plant:
+                self.plant = plant
+                self.stepper.set_params(plant=plant, keep_phase=True)
         return self.stepper.status == 'running'
 
     def restart(self):
         """Start again from the initial state at ``t = 0`` (forgets every command)."""
         now = self.clock.now()
+        if self.player is not None:
+            self.player.rebase(self.player.base)
+            self.plant = self.player.plant_for_step(0)
         self.stepper = DDEStepper(self.plant, NO_CONTROL, control='sampled')
         self.commands.reset(now)
         self.max_abs_x = abs(self.stepper.x)
@@ -438,6 +460,11 @@ class PlantLoop:
             'commands_in_lead_stats': n,
             'commands_taken': taken - taken0, 'command_age_mean_steps': age,
             'max_behind_ms': 1e3 * behind,
+            'sigma': self.plant.sigma, 'f0': self.plant.f0, 'f': self.plant.f,
+            'kf': self.plant.kf, 'forcing_phase': s.phase,
+            'profile': '' if self.player is None else self.player.profile.name,
+            'profile_segment': (-1 if self.player is None
+                                else self.player.segment_index(s.t)),
         }
         totals = {**self.stats, **{k: v for k, v in c.stats.items() if k not in ('late',)}}
         values.update({f'{k}_total': v for k, v in totals.items()})

@@ -1,0 +1,76 @@
+"""
+The tuner over the offline loop: the nodes' plant and controller loops in lockstep.
+
+:func:`run_tuning` runs :class:`~gear_ros.loop.inprocess.InProcessLoop` (lockstep:
+deterministic, equal to ``core.solve(control='sampled')`` while nothing changes), optionally
+playing an operating profile, one forcing period at a time; the
+:class:`~gear_ros.loop.tuner.Tuner` sees the measured ``x`` and the plant's operating point,
+and its live decisions go to the controller loop's ``set_params`` (as the tuner node's go to
+the controller's parameter service). The record holds every window's cost and every applied
+setting with its stability abscissa, so a run can be checked afterwards.
+"""
+import math
+
+from gear_ros.core.params import PlantTiming
+from gear_ros.loop.inprocess import InProcessLoop
+from gear_ros.loop.tuner import operating_point, TUNED, Tuner, with_setting
+import numpy as np
+
+LOCKSTEP = PlantTiming(mode='lockstep', wait_for_subscribers=0)
+
+
+def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, model=None,
+               trace_every=10):
+    """
+    Run the tuner for ``t_end`` (sim time) or ``periods`` (of the starting forcing period).
+
+    Returns a dict: ``windows`` (per window: t, cost, operating point, setting, events),
+    ``applied`` (t, setting, reason, abscissa of the setting), ``trace`` (t, x every
+    ``trace_every`` steps), ``final`` (the setting in force), ``state`` (the tuner's) and
+    ``status`` (the plant's).
+    """
+    if (t_end is None) == (periods is None):
+        raise ValueError('give exactly one of t_end or periods')
+    loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile)
+    tuner = Tuner(params, ctrl, model)
+    start_plant = loop.plant.plant
+    if t_end is None:
+        t_end = periods * start_plant.forcing_period
+    n_total = int(round(t_end / plant.dt))
+    applied, trace_t, trace_x, ops = [], [], [], []
+    last_k = -1
+    while loop.plant.k < n_total and loop.plant.status == 'running':
+        current = loop.plant.plant
+        n = max(1, int(round(current.forcing_period / current.dt)))
+        loop.run_lockstep(min(n, n_total - loop.plant.k))
+        ks, xs = [], []
+        for k, x, _, _ in loop.states:
+            if k > last_k:
+                ks.append(k)
+                xs.append(x)
+                last_k = k
+        loop.states.clear()
+        if not ks:
+            continue
+        ks = np.asarray(ks)
+        xs = np.asarray(xs)
+        sel = ks % trace_every == 0
+        trace_t.extend((ks[sel] * plant.dt).tolist())
+        trace_x.extend(xs[sel].tolist())
+        ops.append((ks[-1] * plant.dt,) + operating_point(loop.plant.plant))
+        for d in tuner.feed(ks * plant.dt, xs, loop.plant.plant):
+            if params.apply != 'live':
+                continue
+            new = with_setting(loop.controller.ctrl, d.setting)
+            loop.controller.set_params(ctrl=new)
+            applied.append({'t': d.t, 'setting': dict(zip(TUNED, d.setting)),
+                            'reason': d.reason, 'cost': d.cost,
+                            'abscissa': tuner.safety.abscissa(loop.plant.plant, new),
+                            'f0': loop.plant.plant.f0})
+    return {'windows': tuner.history, 'applied': applied,
+            'trace': {'t': trace_t, 'x': trace_x}, 'operating_points': ops,
+            'final': dict(zip(TUNED, (getattr(tuner.ctrl, n) for n in TUNED))),
+            'state': tuner.state, 'status': loop.plant.status,
+            'steps': loop.plant.k, 'forcing_period0': start_plant.forcing_period,
+            'rollbacks': tuner.stats['rollbacks'],
+            'max_abscissa': max((a['abscissa'] for a in applied), default=math.nan)}

@@ -13,6 +13,7 @@ NODE_EXECUTABLES = {
     'recorder': 'gear_ros.nodes.recorder:main',
     'replayer': 'gear_ros.nodes.replayer:main',
     'rerun_bridge': 'gear_ros.nodes.rerun_bridge:main',
+    'tuner': 'gear_ros.nodes.tuner:main',
 }
 
 setup(
@@ -24,6 +25,8 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'launch'), glob.glob('launch/*_launch.py')),
         (os.path.join('share', package_name, 'config'), glob.glob('config/*.yaml')),
+        (os.path.join('share', package_name, 'config', 'profiles'),
+         glob.glob('config/profiles/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -10,9 +10,9 @@ import math
 
 from gear_ros.core.params import ControllerParams, PlantParams
 from gear_ros.core.stability import equilibrium_stability
+from gear_ros.loop.tune_offline import run_tuning
 from gear_ros.loop.tuner import (Model, setting_of, TUNED, Tuner, TunerParams, validate_tuner,
                                  with_setting)
-from gear_ros.loop.tune_offline import run_tuning
 import numpy as np
 import pytest
 
@@ -41,8 +41,8 @@ class FixedTarget(Tuner):
 
 def test_window_cost_is_the_half_peak_to_peak_or_the_rms():
     for cost, expected in (('amplitude', 0.3), ('rms', 0.3 / math.sqrt(2))):
-        tuner = Tuner(TunerParams(cost=cost, enabled=False, settle_periods=0), ControllerParams())
-        params = replace(tuner.params, enabled=True, apply='log')
+        tuner = Tuner(TunerParams(cost=cost, active=False, settle_periods=0), ControllerParams())
+        params = replace(tuner.params, active=True, apply='log')
         tuner.set_params(params)
         tuner.optimise = lambda plant: setting_of(tuner.ctrl)
         sine(tuner, 0.3, 9)

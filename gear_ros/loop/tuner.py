@@ -65,7 +65,7 @@ PERIODS = 'forcing periods'
 class TunerParams:
     """What the tuner does, its box, its safety rules (every field a tuner node parameter)."""
 
-    enabled: bool = param(True, 'Tuning on (false: measure and report only)')
+    active: bool = param(True, 'Tuning on (false: measure and report only)')
     method: str = param('model', 'Tuning method: es (extremum seeking) or model (offline '
                         'model at the measured operating point)', choices=METHODS)
     apply: str = param('live', 'Apply policy: live (set the controller) or log (decide and '
@@ -254,7 +254,7 @@ class Tuner:
             self._z_hat, self._lp, self._target = None, None, None
 
     def set_ctrl(self, ctrl):
-        """The controller's setting changed outside the tuner (by hand): follow it."""
+        """Follow a setting changed outside the tuner (by hand, or refused by the controller)."""
         self.ctrl = ctrl
         self._z_hat, self._target, self._good = None, None, None
         self._settle = self.params.settle_periods
@@ -266,7 +266,7 @@ class Tuner:
             'cost': self.best[0], **dict(zip(TUNED, self.best[1])),
             'operating_point': dict(zip(('sigma', 'f0', 'f', 'kf'), self.best[2]))}
         return {'method': self.params.method, 'apply': self.params.apply,
-                'enabled': self.params.enabled, 'cost': self.cost, 'best': best,
+                'active': self.params.active, 'cost': self.cost, 'best': best,
                 'setting': dict(zip(TUNED, setting_of(self.ctrl).tolist())), **self.stats}
 
     # ---- input ----
@@ -308,7 +308,7 @@ class Tuner:
             self._periods = []
             return None
         per_period = self._measure(*self._periods[-1])
-        if not self.params.enabled:
+        if not self.params.active:
             self._periods = self._periods[-self.params.window_periods:]
             return None
         if self.params.method == 'es':
@@ -469,8 +469,8 @@ class Tuner:
         def f(z):
             return float(self.model_cost(plant, [self.lo + np.clip(z, 0, 1) * span])[0])
 
-        simplex = [z0] + [np.clip(z0 + 0.15 * np.eye(len(TUNED))[i] * (1 if z0[i] < 0.5
-                                                                      else -1), 0, 1)
+        signs = np.where(z0 < 0.5, 1.0, -1.0)
+        simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
                           for i in range(len(TUNED))]
         res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
                        options={'maxfev': self.params.model_evals, 'initial_simplex': simplex,

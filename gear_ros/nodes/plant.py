@@ -24,7 +24,10 @@ time): ``mode``, ``status``, ``sim_time``, ``step``; over the last window
 min_ms`` (wall time from a force's arrival to its step's deadline, last 8192 forces; negative:
 it came late), ``first_late_step``, ``max_abs_x`` and ``*_total`` counters (``rejected_ahead``:
 commands stamped beyond any lookahead; ``foreign_commands``: forces of another run or
-controller), ``run_id`` and ``state_publishers``. Level ERROR when diverged, WARN while forces
+controller), ``run_id`` and ``state_publishers``; the operating point ``sigma``, ``f0``,
+``f``, ``kf``, ``forcing_phase``, ``profile`` and ``profile_segment`` (parameter ``profile``,
+read-only: an operating profile the loop plays, :mod:`gear_ros.loop.profiles`). Level ERROR
+when diverged, WARN while forces
 time out, while lockstep waits, when ``rate_hz`` is not reached, when another node publishes
 states too, or above 1 % late commands.
 """
@@ -37,9 +40,11 @@ from gear_ros.core import PlantParams, PlantTiming, validate_plant, validate_tim
 from gear_ros.loop import PlantLoop, WallClock
 from gear_ros.loop.identity import parse_force_sender
 from gear_ros.loop.plant_loop import RESEND_S
+from gear_ros.loop.profiles import load_profile
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, GEAR_QOS
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -64,6 +69,11 @@ class PlantNode(Node):
         self._gate = ParamGate(self, {'plant': PlantParams, 'timing': PlantTiming}, _validate,
                                self._on_params)
         plant, timing = self._gate.snapshot['plant'], self._gate.snapshot['timing']
+        profile_name = self.declare_parameter(
+            'profile', '', ParameterDescriptor(
+                description='Operating profile played from t = 0: a preset (run_up, '
+                'load_step) or a YAML file; empty: none', read_only=True)).value
+        profile = load_profile(profile_name, plant) if profile_name else None
         self._mode = timing.mode
         self._dt = plant.dt
         log = self.get_logger()
@@ -80,7 +90,7 @@ class PlantNode(Node):
                                                DIAGNOSTICS_QOS)
         self.loop = PlantLoop(plant, timing, WallClock(), self._publish, poll=self._take_forces,
                               subscribers=self._state_pub.get_subscription_count,
-                              log=runtime.loop_logger(self))
+                              log=runtime.loop_logger(self), profile=profile)
         self._force_sub = self.create_subscription(
             conversions.FORCE_MSG, topics.FEEDBACK_FORCE,
             self._on_force if self._mode == 'lockstep' else _taken_by_the_loop, GEAR_QOS)

@@ -1,0 +1,184 @@
+"""
+Tuner node ``gear_tuner``: :class:`gear_ros.loop.tuner.Tuner` over ROS.
+
+Inputs: ``/gear/state`` (``x`` and its sim-time stamp) and the plant's ``/diagnostics``
+(status ``gear_plant: loop``: the operating point ``sigma``, ``f0``, ``f``, ``kf`` the plant
+runs at, profile or not; about once per wall second, so under a fast profile the tuner sees the
+operating point up to a second of wall time late). Callbacks only store; a steady timer
+(``TICK_S``) feeds the stored samples to the tuner.
+
+Output: each live decision sets ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T`` on the controller
+through its ``set_parameters`` service (``controller`` parameter: the node name) with an
+asynchronous client: the executor never waits; while a call is in flight the newest decision
+waits for it (earlier ones are dropped, never reordered); a rejected call is logged and the
+tuner is told the setting in force (it follows the controller). ``/diagnostics`` (status
+``gear_tuner: tuning``, once per wall second): method, apply policy, current cost, best so
+far, the setting in force, trials, applied, rollbacks, unsafe steps rejected.
+
+Parameters: every ``TunerParams`` field (``active``, ``method``, ``apply``, box, rate limits,
+margin, ES gains: all can change at run time, e.g. ``ros2 param set /gear_tuner method es``),
+the plant's model fields (the model method's plant, read from the same params file; the
+operating point comes from the plant's diagnostics) and the controller's tuned fields (the
+starting setting). The model method's optimisation runs in the timer callback (up to seconds
+on this machine): services wait for it, the loop does not (lockstep waits for forces, not for
+the tuner).
+"""
+from dataclasses import replace
+import sys
+
+from gear_ros import topics
+from gear_ros.core import ControllerParams, PlantParams, validate_controller, validate_plant
+from gear_ros.loop.tuner import TUNED, Tuner, TunerParams, validate_tuner, with_setting
+from gear_ros.nodes import conversions, runtime
+from gear_ros.nodes.parameters import ParamGate
+from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.srv import SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+TICK_S = 0.05
+DIAGNOSTICS_S = 1.0
+PLANT_STATUS = 'gear_plant: loop'
+OPERATING = ('sigma', 'f0', 'f', 'kf')
+CTRL_FIELDS = ('g1', 'g2', 'tau_d_T', 'tau_v_T', 'u_max', 'max_delay_T')
+
+
+def _validate(snapshot):
+    plant, ctrl = snapshot['plant'], snapshot['ctrl']
+    return (validate_tuner(snapshot['tuner']) + validate_plant(plant)
+            + validate_controller(ctrl, plant))
+
+
+class TunerNode(Node):
+    """Tune the controller's feedback from the measured vibration (see the module doc)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('gear_tuner', **kwargs)
+        self._gate = ParamGate(
+            self, {'tuner': TunerParams,
+                   'plant': (PlantParams, ('d1', 'd2', 'eta', 'f0', 'f', 'kf', 'sigma', 'dt')),
+                   'ctrl': (ControllerParams, CTRL_FIELDS)},
+            _validate, self._on_params, read_only=('dt', 'max_delay_T'))
+        target = self.declare_parameter(
+            'controller', 'gear_controller', ParameterDescriptor(
+                description='Name of the controller node whose parameters are tuned',
+                read_only=True)).value
+        snap = self._gate.snapshot
+        self.plant = snap['plant']
+        self.tuner = Tuner(snap['tuner'], snap['ctrl'])
+        self._samples = []
+        self._client = self.create_client(SetParameters, f'/{target}/set_parameters')
+        self._in_flight = None
+        self._waiting = None                  # the newest decision not sent yet
+        self.sent, self.rejected = [], 0
+        self.create_subscription(conversions.STATE_MSG, topics.STATE, self._on_state, GEAR_QOS)
+        self.create_subscription(conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS,
+                                 self._on_diagnostics, DIAGNOSTICS_QOS)
+        self._diag_pub = self.create_publisher(conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS,
+                                               DIAGNOSTICS_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(TICK_S, self._tick, clock=steady)
+        self.create_timer(DIAGNOSTICS_S, self._publish_diagnostics, clock=steady)
+        self._newest_ns = 0
+        self.get_logger().info(f'tuning /{target}: method {self.tuner.params.method}, apply '
+                               f'{self.tuner.params.apply}', once=True)
+
+    # ---- callbacks store ----
+    def _on_state(self, msg):
+        parsed = conversions.state_from_msg(msg)
+        if parsed is None:
+            return
+        ns, x, _, _ = parsed
+        if ns <= self._newest_ns and self._samples:
+            return                             # a re-sent state (lockstep) or a stray one
+        self._newest_ns = ns
+        self._samples.append((ns * 1e-9, x))
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name != PLANT_STATUS:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                updates = {n: float(values[n]) for n in OPERATING if n in values}
+            except ValueError:
+                continue
+            if updates:
+                self.plant = replace(self.plant, **updates)
+
+    def _on_params(self, snapshot, names):
+        self.tuner.set_params(snapshot['tuner'])
+        if any(n in TUNED for n in names):
+            self.tuner.set_ctrl(snapshot['ctrl'])
+        self.get_logger().info('tuner parameters changed: ' + ', '.join(names))
+
+    # ---- the tick works ----
+    def _tick(self):
+        samples, self._samples = self._samples, []
+        if samples:
+            t = [s[0] for s in samples]
+            x = [s[1] for s in samples]
+            for d in self.tuner.feed(t, x, self.plant):
+                setting = ', '.join(f'{n} = {v:.5g}' for n, v in zip(TUNED, d.setting))
+                self.get_logger().info(
+                    f'{d.reason}: {setting} (window cost {d.cost:.5g})'
+                    + ('' if self.tuner.params.apply == 'live' else ' [log only]'))
+                if self.tuner.params.apply == 'live':
+                    self._waiting = d
+        self._send()
+
+    def _send(self):
+        if self._in_flight is not None or self._waiting is None:
+            return
+        if not self._client.service_is_ready():
+            return
+        d, self._waiting = self._waiting, None
+        request = SetParameters.Request()
+        request.parameters = [Parameter(n, value=float(v)).to_parameter_msg()
+                              for n, v in zip(TUNED, d.setting)]
+        self._in_flight = (d, self._client.call_async(request))
+        self._in_flight[1].add_done_callback(self._on_done)
+
+    def _on_done(self, future):
+        d, _ = self._in_flight
+        self._in_flight = None
+        result = future.result()
+        ok = result is not None and all(r.successful for r in result.results)
+        if ok:
+            self.sent.append(d)
+        else:
+            self.rejected += 1
+            reasons = '' if result is None else '; '.join(r.reason for r in result.results
+                                                          if not r.successful)
+            self.get_logger().warning(f'the controller rejected {d.setting}: {reasons}')
+            self.tuner.set_ctrl(with_setting(self.tuner.ctrl, [getattr(
+                self._gate.snapshot['ctrl'], n) for n in TUNED]))
+        self._send()
+
+    def _publish_diagnostics(self):
+        state = self.tuner.state
+        values = {'method': state['method'], 'apply': state['apply'],
+                  'active': state['active'], 'cost': state['cost'],
+                  **state['setting'],
+                  **({f'best_{k}': v for k, v in state['best'].items()
+                      if k != 'operating_point'} if state['best'] else {}),
+                  **{k: state[k] for k in ('periods', 'windows', 'trials', 'applied',
+                                           'rollbacks', 'unsafe_rejected', 'optimisations')},
+                  'sent': len(self.sent), 'rejected_by_controller': self.rejected,
+                  **{n: getattr(self.plant, n) for n in OPERATING}}
+        level = conversions.OK if not self.rejected else conversions.WARN
+        message = 'tuning' if state['active'] else 'inactive (measuring only)'
+        self._diag_pub.publish(conversions.diagnostics(
+            self._newest_ns, 'gear_tuner: tuning', level, message, values,
+            hardware_id='gear_tuner'))
+
+
+def main(args=None):
+    """Entry point of ``ros2 run gear_ros tuner``."""
+    return runtime.run_node(TunerNode, args, 'tuner')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

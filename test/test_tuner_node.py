@@ -1,0 +1,75 @@
+"""
+The tuner node over DDS (private domain): lockstep plant + controller + tuner in one process.
+
+Wiring only (the tuner's rules are tested without ROS in test_tuner.py): the tuner's live
+decisions reach the controller through its parameter service, every setting sent is stable
+with the margin, the state is published, and the apply policy switches at run time.
+"""
+import threading
+
+from gear_ros.core import load_scenario, with_updates
+from gear_ros.core.stability import equilibrium_stability
+from gear_ros.loop.tuner import TUNED, with_setting
+from gear_ros.nodes import conversions
+from gear_ros.nodes.controller import ControllerNode
+from gear_ros.nodes.plant import PlantNode
+from gear_ros.nodes.qos import DIAGNOSTICS_QOS
+from gear_ros.nodes.tuner import TunerNode
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from support import wait_until
+
+pytestmark = pytest.mark.ros
+DT = 0.05
+
+
+def test_tuner_node_sets_the_controller_through_its_service(ros_context):
+    plant_p, ctrl_p = load_scenario('baseline')
+    plant_p = with_updates(plant_p, dt=DT)
+    common = {**vars(plant_p), **vars(ctrl_p)}
+    params = [Parameter(k, value=v) for k, v in common.items()]
+    tuner_params = [Parameter(k, value=v) for k, v in common.items() if k != 'enabled'] + [
+        Parameter('window_periods', value=2), Parameter('settle_periods', value=1),
+        Parameter('model_evals', value=15)]
+    seen = []
+    observer = rclpy.create_node('observer', context=ros_context)
+    observer.create_subscription(
+        conversions.DIAGNOSTICS_MSG, '/diagnostics',
+        lambda m: seen.extend(s for s in m.status if s.name == 'gear_tuner: tuning'),
+        DIAGNOSTICS_QOS)
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=params)
+    tuner = TunerNode(context=ros_context, parameter_overrides=tuner_params)
+    plant = PlantNode(context=ros_context, parameter_overrides=params + [
+        Parameter('mode', value='lockstep')])
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (observer, ctrl, tuner, plant):
+        executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        assert wait_until(lambda: len(tuner.sent) >= 2, timeout=240.0)
+        assert wait_until(lambda: tuple(getattr(ctrl.loop.ctrl, n) for n in TUNED) in {
+            d.setting for d in tuner.sent})
+        assert all(ctrl.get_parameter(n).value in {d.setting[i] for d in tuner.sent}
+                   for i, n in enumerate(TUNED))
+        for d in tuner.sent:
+            res = equilibrium_stability(plant_p, with_setting(ctrl_p, d.setting))
+            assert res.stable and res.spectrum.abscissa <= -tuner.tuner.params.min_margin
+        assert wait_until(lambda: seen, timeout=10.0)
+        values = {kv.key: kv.value for kv in seen[-1].values}
+        assert values['method'] == 'model' and int(values['trials']) >= 1
+        # switch to log only at run time: nothing more is sent
+        (res,) = tuner.set_parameters([Parameter('apply', value='log')])
+        assert res.successful and tuner.tuner.params.apply == 'log'
+        applied, windows = tuner.tuner.stats['applied'], tuner.tuner.stats['windows']
+        assert wait_until(lambda: tuner.tuner.stats['windows'] >= windows + 2, timeout=120.0)
+        assert tuner.tuner.stats['applied'] == applied
+        (bad,) = tuner.set_parameters([Parameter('method', value='pid')])
+        assert not bad.successful and tuner.tuner.params.method == 'model'
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        thread.join(timeout=5.0)
+        for node in (plant, tuner, ctrl, observer):
+            node.destroy_node()

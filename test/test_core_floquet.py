@@ -2,9 +2,9 @@
 import math
 
 from gear_ros.core import ControllerParams, frequency_sweep, load_scenario, PlantParams, solve
-from gear_ros.core import steady_amplitude, with_updates
 from gear_ros.core import floquet as fl
 from gear_ros.core import stability as st
+from gear_ros.core import steady_amplitude, with_updates
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp

@@ -590,5 +590,5 @@ def continue_branch(plant, ctrl, sigma_range, start_sigma=None, M=63, step=0.01,
                   np.array(stable) if stability else np.zeros(len(points), bool), events)
 
 
-__all__ = ['Branch', 'Multipliers', 'PeriodicOrbit', 'continue_branch', 'classify_crossing', 'monodromy', 'multipliers',
-           'orbit_stiffness', 'periodic_orbit']
+__all__ = ['Branch', 'Multipliers', 'PeriodicOrbit', 'continue_branch', 'classify_crossing',
+           'monodromy', 'multipliers', 'orbit_stiffness', 'periodic_orbit']

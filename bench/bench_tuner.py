@@ -100,6 +100,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--quick', action='store_true')
     ap.add_argument('--json', help='write the results to this file')
+    ap.add_argument('--skip-fixed', action='store_true', help='skip the fixed-point table')
+    ap.add_argument('--runup-methods', default='model,es', help='methods for the run-up')
     args = ap.parse_args()
     params = TunerParams()
     print(f'# bench_tuner (load {"/".join(f"{v:.2f}" for v in os.getloadavg())})')
@@ -127,8 +129,9 @@ def main():
     opt0 = optimum_of(0.0)
 
     # 2. per method at sigma = 0
-    rows = [fixed_point('model', 40 if args.quick else 80, params, opt0),
-            fixed_point('es', 150 if args.quick else 400, TunerParams(method='es'), opt0)]
+    rows = [] if args.skip_fixed else [
+        fixed_point('model', 40 if args.quick else 80, params, opt0),
+        fixed_point('es', 150 if args.quick else 400, TunerParams(method='es'), opt0)]
     print('\nper method at sigma = 0 (optimum %.4f), from the baseline gains:' % opt0)
     print('| method | periods run | converged (periods, within 10 %) | final cost / optimum '
           '| settings applied | unstable applied | max abscissa applied | wall s |')
@@ -144,7 +147,7 @@ def main():
     # 3. run-up through resonance
     profile = load_profile('run_up')
     T0 = PlantParams(sigma=-0.3).forcing_period
-    for method in (('model',) if args.quick else ('model', 'es')):
+    for method in args.runup_methods.split(','):
         t0 = time.perf_counter()
         p = TunerParams(method=method)
         t_end = 1100.0 if args.quick else profile.duration
@@ -168,6 +171,13 @@ def main():
             f'forcing period (t = {t_conv:.0f}, sigma = ' \
             f'{next(w["op"][0] for w in r["windows"] if w["t"] == t_conv):+.3f})'
         after = [x for x, w in zip(ratios, r['windows']) if t_conv and w['t'] >= t_conv]
+        first = next((i for i, x in enumerate(ratios) if x <= WITHIN), None)
+        if first is not None:
+            rest = ratios[first:]
+            print(f'first window within 10 %: t = {r["windows"][first]["t"]:.0f} '
+                  f'({r["windows"][first]["t"] / T0:.0f} periods of the start forcing period); '
+                  f'from there {sum(x <= WITHIN for x in rest)} of {len(rest)} windows within '
+                  f'10 %, max ratio {max(rest):.3f}, median {np.median(rest):.3f}')
         print(f'within 10 % of the optimum at every later window after: {within}; '
               f'windows over: {sum(x > WITHIN for x in ratios)} of {len(ratios)}; '
               f'max ratio after it: {max(after) if after else math.nan:.3f}')
@@ -181,18 +191,21 @@ def main():
 
     # 4. load step: rollback
     profile = load_profile('load_step')
-    r = run_tuning(PlantParams(), ControllerParams(), TunerParams(), profile=profile,
-                   t_end=900.0 if args.quick else profile.duration)
-    events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]
-    before = [w['cost'] for w in r['windows'] if w['t'] < 600.0][-1]
-    print(f'\nload step (f 0.2 -> 0.4, f0 0.215 -> 0.3 at t = 600): cost before {before:.4f}; '
-          f'events: ' + '; '.join(f't = {t:.0f} cost {c:.4f} {",".join(e)}'
-                                  for t, c, e in events))
-    unstable, worst = recheck(r['applied'])
-    print(f'rollbacks {r["rollbacks"]}, applied {len(r["applied"])}, unstable applied '
-          f'{unstable}, final cost {r["windows"][-1]["cost"]:.4f}')
-    results['load_step'] = {'events': events, 'rollbacks': r['rollbacks'],
-                            'unstable': unstable}
+    for method in ('model', 'es'):
+        r = run_tuning(PlantParams(), ControllerParams(), TunerParams(method=method),
+                       profile=profile, t_end=900.0 if args.quick else profile.duration)
+        events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]
+        before = [w['cost'] for w in r['windows'] if w['t'] < 600.0][-1]
+        after = [w['cost'] for w in r['windows'] if 600.0 < w['t'] < 1200.0]
+        print(f'\nload step ({method}; f 0.2 -> 0.4, f0 0.215 -> 0.3 at t = 600, back at '
+              f'1200): cost before {before:.4f}, first after {after[0]:.4f}, last before the '
+              f'return {after[-1]:.4f}; events: ' + ('; '.join(
+                  f't = {t:.0f} cost {c:.4f} {",".join(e)}' for t, c, e in events) or 'none'))
+        unstable, worst = recheck(r['applied'])
+        print(f'rollbacks {r["rollbacks"]}, applied {len(r["applied"])}, unstable applied '
+              f'{unstable}, final cost {r["windows"][-1]["cost"]:.4f}')
+        results[f'load_step_{method}'] = {'events': events, 'rollbacks': r['rollbacks'],
+                                          'unstable': unstable}
     if args.json:
         with open(args.json, 'w') as fh:
             json.dump(results, fh, default=float)

@@ -25,9 +25,10 @@ Methods (``method``):
   safety hooks.)
 * ``model``: at the measured operating point ``(sigma, f0, f, kf)`` the offline model (the
   steady amplitude of ``core.solve``'s ``sampled`` law at the plant's ``dt``,
-  ``core.sweep.steady_batch``) is minimised over the box: a 3^4 grid on the first call,
-  then scipy's bounded Nelder-Mead from the best point (later calls: from the last optimum,
-  warm start). Settings that fail the safety test cost ``UNSAFE_COST``. It re-optimises when
+  ``core.sweep.steady_batch``) is minimised over the box by scipy's bounded Nelder-Mead,
+  started from the last optimum (warm start) and, on the first and every ``GRID_EVERY``-th
+  optimisation, also from the best point of a 3^4 grid (a warm start alone stays in its
+  basin); the best result wins. Settings that fail the safety test cost ``UNSAFE_COST``. It re-optimises when
   the operating point moves by more than ``model_retune``; the applied setting moves toward
   the optimum under the rate limits, window by window.
 
@@ -57,6 +58,7 @@ COSTS = ('amplitude', 'rms')
 UNSAFE_COST = 1e3
 HALVINGS = 4
 DITHER_RATIOS = (1.0, 1.25, 1.5, 1.75)
+GRID_EVERY = 5              # model: the 3^4 grid on every 5th optimisation (and the first)
 MODEL_SETTINGS = {'min_periods': 15, 'max_periods': 150, 'tol': 1e-3, 'settle': 3}
 PERIODS = 'forcing periods'
 
@@ -458,24 +460,31 @@ class Tuner:
         from scipy.optimize import minimize
         self.stats['optimisations'] += 1
         span = self.hi - self.lo
-        if self._seed is None:
+        starts = []
+        if self._seed is not None:
+            z = (self._seed - self.lo) / span
+            starts.append((self.model_cost(plant, [self._seed])[0], z))
+        if self._seed is None or self.stats['optimisations'] % GRID_EVERY == 1:
+            # the grid again now and then: a warm start stays in its basin
             axes = [np.linspace(0.0, 1.0, 3)] * len(TUNED)
             grid = np.array(np.meshgrid(*axes, indexing='ij')).reshape(len(TUNED), -1).T
             costs = self.model_cost(plant, self.lo + grid * span)
-            z0 = grid[int(np.argmin(costs))]
-        else:
-            z0 = (self._seed - self.lo) / span
+            starts.append((costs.min(), grid[int(np.argmin(costs))]))
 
         def f(z):
             return float(self.model_cost(plant, [self.lo + np.clip(z, 0, 1) * span])[0])
 
-        signs = np.where(z0 < 0.5, 1.0, -1.0)
-        simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
-                          for i in range(len(TUNED))]
-        res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
-                       options={'maxfev': self.params.model_evals, 'initial_simplex': simplex,
-                                'xatol': 1e-3, 'fatol': 1e-4})
-        theta = self.lo + np.clip(res.x, 0.0, 1.0) * span
+        best = None
+        for _, z0 in starts:                 # one local search per start, the best result
+            signs = np.where(z0 < 0.5, 1.0, -1.0)
+            simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
+                              for i in range(len(TUNED))]
+            res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
+                           options={'maxfev': self.params.model_evals,
+                                    'initial_simplex': simplex, 'xatol': 1e-3, 'fatol': 1e-4})
+            if best is None or res.fun < best.fun:
+                best = res
+        theta = self.lo + np.clip(best.x, 0.0, 1.0) * span
         self._seed = theta
         return theta
 

@@ -28,9 +28,11 @@ Methods (``method``):
   ``core.sweep.steady_batch``) is minimised over the box by scipy's bounded Nelder-Mead,
   started from the last optimum (warm start) and, on the first and every ``GRID_EVERY``-th
   optimisation, also from the best point of a 3^4 grid (a warm start alone stays in its
-  basin); the best result wins. Settings that fail the safety test cost ``UNSAFE_COST``. It re-optimises when
-  the operating point moves by more than ``model_retune``; the applied setting moves toward
-  the optimum under the rate limits, window by window.
+  basin); the best result wins. A search that ran out of its ``model_evals`` budget goes on
+  from its result at the next window (at a constant operating point too). Settings that fail
+  the safety test cost ``UNSAFE_COST``. It re-optimises when the operating point moves by more
+  than ``model_retune``; the applied setting moves toward the optimum under the rate limits,
+  window by window.
 
 Safety (both methods, every setting before it is applied):
 
@@ -240,6 +242,7 @@ class Tuner:
         self._lp = None
         self._target = None                    # model: (operating point, theta)
         self._seed = None
+        self._refine = False
         self.last_events = []
 
     # ---- configuration at run time ----
@@ -436,8 +439,9 @@ class Tuner:
         if d is not None:
             return d
         op = operating_point(plant)
-        if self._target is None or max(abs(a - b) for a, b in zip(op, self._target[0])) > \
-                p.model_retune:
+        moved = self._target is None or max(
+            abs(a - b) for a, b in zip(op, self._target[0])) > p.model_retune
+        if moved or self._refine:
             self._target = (op, self.optimise(plant))
         cand = self._safe_step(plant, self._target[1])
         if cand is None:
@@ -484,6 +488,8 @@ class Tuner:
                                     'initial_simplex': simplex, 'xatol': 1e-3, 'fatol': 1e-4})
             if best is None or res.fun < best.fun:
                 best = res
+        # the search stopped at its budget: continue it from there at the next window
+        self._refine = bool(best.nfev >= self.params.model_evals)
         theta = self.lo + np.clip(best.x, 0.0, 1.0) * span
         self._seed = theta
         return theta

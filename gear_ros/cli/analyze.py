@@ -2,10 +2,11 @@
 ``gear-ros analyze FILE.mcap``: vibration amplitude over time and around parameter changes.
 
 Reads ``x`` (``position[0]``) of ``/gear/state`` against its header stamp (sim time, the
-study's dimensionless time) and the parameter timeline of ``/parameter_events``. The run is cut
-at every parameter change. Amplitude is the half peak-to-peak of x (mean: the mid-range) over
-whole forcing periods ``2 pi / (sqrt(d1) + sigma)`` (:func:`gear_ros.core.steady_amplitude`),
-with ``d1`` and ``sigma`` as set (by any node) in the recorded parameter events, else
+study's dimensionless time), the parameter timeline of ``/parameter_events`` and, when
+recorded, the operating point the plant reports in ``/diagnostics`` (``sigma``, ``f0``, ``f``,
+``kf``, profile segment: operating profiles). The run is cut at every parameter change.
+Amplitude is the half peak-to-peak of x (mean: the mid-range) over whole forcing periods
+``2 pi / (sqrt(d1) + sigma)`` (:func:`gear_ros.core.steady_amplitude`), with ``d1`` and ``sigma`` as set (by any node) in the recorded parameter events, else
 ``--d1``/``--sigma``, else the :class:`~gear_ros.core.params.PlantParams` defaults (a recorder
 started after the plant does not see its start-up values).
 
@@ -55,6 +56,39 @@ def load_state(path):
         t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
         x.append(msg.position[0])
     return np.array(log, dtype=np.int64), np.array(t), np.array(x)
+
+
+PLANT_STATUS = 'gear_plant: loop'
+OPERATING = ('sigma', 'f0', 'f', 'kf')
+
+
+def load_operating_points(path):
+    """
+    Return the plant's operating point over sim time from its ``/diagnostics``.
+
+    One dict per plant status (``t``: its sim-time stamp, ``sigma``, ``f0``, ``f``, ``kf``,
+    ``profile``, ``profile_segment``); empty when the recording has none (or an older plant).
+    """
+    summary = bag_io.describe(path)
+    if summary.topic(topics.DIAGNOSTICS) is None:
+        return []
+    points = []
+    for m in bag_io.iter_messages(path, topics=[topics.DIAGNOSTICS]):
+        msg = m.message
+        for status in msg.status:
+            if status.name != PLANT_STATUS:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                point = {n: float(values[n]) for n in OPERATING}
+            except (KeyError, ValueError):
+                continue
+            point['t'] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            point['profile'] = values.get('profile', '')
+            point['profile_segment'] = int(values.get('profile_segment', -1))
+            points.append(point)
+    points.sort(key=lambda p: p['t'])
+    return points
 
 
 def _period(plant):
@@ -159,7 +193,8 @@ def analyze(path, periods=3, d1=None, sigma=None):
                         'before': before, 'after': after, 'reduction_percent': _num(reduction)})
     return {'path': str(path), 'samples': int(len(t)), 't_start': float(t[0]),
             't_end': float(t[-1]), 'periods_per_window': periods, 'segments': segments,
-            'windows': windows, 'changes': changes}
+            'windows': windows, 'changes': changes,
+            'operating_points': load_operating_points(path)}
 
 
 def _num(v):
@@ -225,6 +260,17 @@ def run(args):
         label = ', '.join(f'{s["node"]} {s["name"]}={_value(s["value"])}' for s in c['set'])
         print(f'  t {c["t"]:>9.2f}  {label}: amplitude {_fmt(c["before"])} -> '
               f'{_fmt(c["after"])} ({_fmt(c["reduction_percent"], "+.1f")} % reduction)')
+    points = result['operating_points']
+    if points:
+        ranges = ', '.join(f'{n} {min(p[n] for p in points):.4g} .. '
+                           f'{max(p[n] for p in points):.4g}' for n in OPERATING)
+        profile = points[-1]['profile'] or 'none'
+        print(f'Operating point (plant diagnostics, {len(points)} samples, profile {profile}): '
+              f'{ranges}')
+        for a, b in zip(points, points[1:]):
+            if b['profile_segment'] != a['profile_segment']:
+                print(f'  t {b["t"]:>9.2f}  profile segment {b["profile_segment"]}: '
+                      + ', '.join(f'{n} = {b[n]:.4g}' for n in OPERATING))
     print(f'Windows: {len(result["windows"])} of {args.periods} periods'
           + (f', amplitude {min(w["amplitude"] for w in result["windows"]):.4f} .. '
              f'{max(w["amplitude"] for w in result["windows"]):.4f}'

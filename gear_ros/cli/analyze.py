@@ -6,8 +6,9 @@ study's dimensionless time), the parameter timeline of ``/parameter_events`` and
 recorded, the operating point the plant reports in ``/diagnostics`` (``sigma``, ``f0``, ``f``,
 ``kf``, profile segment: operating profiles). The run is cut at every parameter change.
 Amplitude is the half peak-to-peak of x (mean: the mid-range) over whole forcing periods
-``2 pi / (sqrt(d1) + sigma)`` (:func:`gear_ros.core.steady_amplitude`), with ``d1`` and ``sigma`` as set (by any node) in the recorded parameter events, else
-``--d1``/``--sigma``, else the :class:`~gear_ros.core.params.PlantParams` defaults (a recorder
+``2 pi / (sqrt(d1) + sigma)`` (:func:`gear_ros.core.steady_amplitude`), with ``d1`` and
+``sigma`` as set (by any node) in the recorded parameter events, else ``--d1``/``--sigma``,
+else the :class:`~gear_ros.core.params.PlantParams` defaults (a recorder
 started after the plant does not see its start-up values).
 
 * windows: consecutive windows of ``--periods`` forcing periods within each segment;

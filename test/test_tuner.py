@@ -140,3 +140,18 @@ def test_offline_run_is_deterministic_and_lowers_the_amplitude():
     assert costs[-1] < 0.5 * costs[0]
     assert all(a['abscissa'] <= -TunerParams().min_margin for a in runs[0]['applied'])
     assert set(runs[0]['final']) == set(TUNED)
+
+
+def test_extremum_seeking_descends_with_its_dither_and_stays_safe():
+    """ES alone (no model) from the baseline gains at resonance, over the offline loop."""
+    params = TunerParams(method='es')
+    r = run_tuning(PLANT, ControllerParams(), params, periods=150)
+    costs = [w['cost'] for w in r['windows']]
+    assert len(costs) == 149 and len(r['applied']) > 100
+    baseline = Model().costs(PLANT, [ControllerParams()])[0]     # steady, no tuning: 0.92
+    assert np.median(costs[-20:]) < 0.4 * baseline
+    assert np.median(costs[-20:]) < 0.8 * np.median(costs[50:70])
+    assert all(a['abscissa'] <= -params.min_margin for a in r['applied'])
+    # the applied settings carry the dither: g1 oscillates at its period about its estimate
+    g1 = np.array([a['setting']['g1'] for a in r['applied']])
+    assert np.ptp(g1[-20:]) > 0.0

@@ -100,11 +100,11 @@ class TunerParams:
                               '-min_margin', bounds=(0.0, 1.0))
     rollback_factor: float = param(1.5, 'Roll back when a window costs more than this times '
                                    'the last good one', bounds=(1.0, 100.0))
-    es_gain: float = param(0.15, 'Extremum seeking: integrator gain (box fraction per period '
+    es_gain: float = param(0.3, 'Extremum seeking: integrator gain (box fraction per period '
                            'per unit log-cost)', bounds=(0.0, 100.0))
-    es_dither: float = param(0.04, 'Extremum seeking: dither amplitude (box fraction)',
+    es_dither: float = param(0.015, 'Extremum seeking: dither amplitude (box fraction)',
                              bounds=(0.0, 0.25))
-    es_period: float = param(16.0, 'Extremum seeking: dither period of g1 (the others 1.25, '
+    es_period: float = param(10.0, 'Extremum seeking: dither period of g1 (the others 1.25, '
                              '1.5, 1.75 times it)', unit=PERIODS, bounds=(2.0, 1000.0))
     es_highpass: float = param(0.2, 'Extremum seeking: low-pass weight of the high-pass '
                                'filter per period', bounds=(0.0, 1.0))

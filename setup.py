@@ -10,7 +10,8 @@ package_name = 'gear_ros'
 # Each enters through gear_ros.nodes.runtime.entry_point: stop signals are held from the
 # process's first line to its end (clean exit code 0 for a Ctrl-C at any time).
 NODE_EXECUTABLES = {exe: f'gear_ros.nodes.runtime:{exe}'
-                    for exe in ('plant', 'controller', 'recorder', 'replayer', 'rerun_bridge')}
+                    for exe in ('plant', 'controller', 'recorder', 'replayer', 'rerun_bridge',
+                                'tuner')}
 
 setup(
     name=package_name,
@@ -24,6 +25,8 @@ setup(
         (os.path.join('share', package_name, 'launch'), glob.glob('launch/*_launch.py')),
         (os.path.join('share', package_name, 'config'),
          glob.glob('config/*.yaml') + glob.glob('config/*.xml')),
+        (os.path.join('share', package_name, 'config', 'profiles'),
+         glob.glob('config/profiles/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -253,6 +253,13 @@ class Inbox:
         with self._lock:
             return list(self._items)
 
+    def drain(self):
+        """Return everything held now and forget it (thread-safe)."""
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+        return items
+
     def __iter__(self):
         return iter(self.snapshot())
 

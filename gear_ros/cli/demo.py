@@ -79,8 +79,8 @@ def run_loop(args):
                 dead = [n for n, ok in loop.alive().items() if not ok]
                 if dead:
                     raise RuntimeError(f'{", ".join(dead)} exited; see {args.out}/logs/')
-                while inbox:
-                    state = state_from_msg(inbox.popleft()[1])
+                for _, msg in inbox.drain():
+                    state = state_from_msg(msg)
                     if state is not None:
                         samples.append((state[0] * 1e-9, state[1]))
                 if samples:

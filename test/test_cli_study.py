@@ -178,3 +178,14 @@ def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):
             bringup.chain_parameters(parser.parse_args(['--chains', str(path)]))
     with pytest.raises(UsageError, match='not a chain preset'):
         bringup.chain_parameters(parser.parse_args(['--chains', 'nope']))
+
+
+def test_a_verb_run_from_another_gets_every_default():
+    from gear_ros.cli import analyze, claims, figures
+    from gear_ros.cli._common import verb_args
+    assert verb_args(claims, out='c.md') == __import__('argparse').Namespace(
+        out='c.md', workers=None, json=False)
+    assert verb_args(figures, out='f').workers is None
+    assert verb_args(analyze, bag='b.mcap').json is False
+    with pytest.raises(ValueError, match='claims has no option nope'):
+        verb_args(claims, nope=1)

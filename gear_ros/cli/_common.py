@@ -95,3 +95,19 @@ def progress(iterable, total=None, desc=None, enabled=None):
     from tqdm import tqdm
     show = sys.stderr.isatty() if enabled is None else enabled
     return tqdm(iterable, total=total, desc=desc, disable=not show, leave=False)
+
+
+def verb_args(module, **values):
+    """
+    Return the parsed arguments another verb ``module`` would get, with ``values`` set.
+
+    Every option takes its default from the verb's own parser, so a verb run from another
+    (``demo`` runs ``analyze``, ``figures``, ``claims``) never misses an option added later.
+    """
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    defaults = {a.dest: a.default for a in parser._actions if a.dest != 'help'}
+    unknown = sorted(set(values) - set(defaults))
+    if unknown:
+        raise ValueError(f'{module.NAME} has no option {", ".join(unknown)}')
+    return argparse.Namespace(**{**defaults, **values})

@@ -9,14 +9,13 @@
    with the offline solution of the same equation.
 2. The study's figures and the claims report (``gear-ros figures``, ``gear-ros claims``).
 """
-import argparse
 import math
 from pathlib import Path
 import sys
 import time
 
 from gear_ros.cli import UsageError
-from gear_ros.cli._common import positive_int
+from gear_ros.cli._common import positive_int, verb_args
 
 NAME = 'demo'
 MAX_PERIODS = 1000          # per phase: about 15 minutes at 1 kHz, every state kept
@@ -145,16 +144,16 @@ def run(args):
               f'switched on at sim time {m["t_switch"]:.2f})', flush=True)
         summary = args.out / 'run.png'
         from gear_ros.cli import analyze
-        analyze.run(argparse.Namespace(bag=str(m['mcap']), plot=str(summary), json=False,
-                                       periods=3, d1=m['d1'], sigma=m['sigma']))
+        analyze.run(verb_args(analyze, bag=str(m['mcap']), plot=str(summary), periods=3,
+                              d1=m['d1'], sigma=m['sigma']))
         opened += [f'rerun {m["rrd"]}', f'gear-ros inspect {m["mcap"]}',
                    f'ros2 bag info {m["mcap"]}  (also Foxglove: open the file)',
                    f'{summary}  (PNG summary)']
     if not args.skip_study:
         print('== figures', flush=True)
-        figures.run(argparse.Namespace(out=args.out / 'figures', workers=None))
+        figures.run(verb_args(figures, out=args.out / 'figures'))
         print('== claims', flush=True)
-        claims.run(argparse.Namespace(out=args.out / 'claims.md', workers=None))
+        claims.run(verb_args(claims, out=args.out / 'claims.md'))
         opened += [f'{args.out}/claims.md', f'{args.out}/figures/']
     print('open the results:\n  ' + '\n  '.join(opened), file=sys.stderr)
     return 0

@@ -26,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from reference import build_jitcdde, jitcdde_sweep, JitcddeReference  # noqa: E402
+from tables import print_table as _table  # noqa: E402
 
 PERIODS = 200
 SIGMA = np.linspace(-0.3, 0.3, 41)
@@ -41,21 +42,6 @@ def _best(fn, repeats):
         if wall < best:
             best, cpu = wall, time.process_time() - c0
     return best, cpu, out
-
-
-def _load():
-    return '/'.join(f'{v:.2f}' for v in os.getloadavg())
-
-
-def _table(title, header, rows):
-    print(f'\n{title}   (load average 1/5/15 min: {_load()}, {os.cpu_count()} cores)')
-    cols = [header] + rows
-    widths = [max(len(str(r[i])) for r in cols) for i in range(len(header))]
-    for k, r in enumerate(cols):
-        print('  '.join(str(c).rjust(w) if i else str(c).ljust(w)
-                        for i, (c, w) in enumerate(zip(r, widths))))
-        if k == 0:
-            print('  '.join('-' * w for w in widths))
 
 
 def _jit_run(module, plant, ctrl, times, rtol):

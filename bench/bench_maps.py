@@ -15,7 +15,6 @@ average is printed with every table and ratios matter more than absolute times. 
 processes on a map of 30 s or more, the 101 x 101 map <= 60 s on 2 cores.
 """
 import argparse
-import os
 from pathlib import Path
 import resource
 import shutil
@@ -28,22 +27,7 @@ from gear_ros.core import maps
 from gear_ros.core.batch import batch_steady
 import numba
 import numpy as np
-
-
-def _load():
-    return '/'.join(f'{v:.2f}' for v in os.getloadavg())
-
-
-def _table(title, header, rows):
-    print(f'\n{title}   (load average 1/5/15 min: {_load()}, {os.cpu_count()} cores)')
-    cols = [header] + rows
-    widths = [max(len(str(r[i])) for r in cols) for i in range(len(header))]
-    for k, r in enumerate(cols):
-        print('  '.join(str(c).rjust(w) if i else str(c).ljust(w)
-                        for i, (c, w) in enumerate(zip(r, widths))))
-        if k == 0:
-            print('  '.join('-' * w for w in widths))
-    sys.stdout.flush()
+from tables import print_table as _table
 
 
 def kernel(repeats, n_cases, periods):

@@ -16,7 +16,6 @@ load average is printed with every table. Targets: <= 5 ms per setting converged
 """
 import argparse
 import math
-import os
 import sys
 import time
 
@@ -24,6 +23,7 @@ from gear_ros.core import floquet as fl
 from gear_ros.core import load_scenario, SCENARIOS
 from gear_ros.core import stability as st
 import numpy as np
+from tables import print_table as _table
 
 PLANES = [('g1', (-1.0, 1.0), 'tau_d_T', (0.0, 1.0)),
           ('g2', (-1.0, 1.0), 'tau_v_T', (0.0, 1.0)),
@@ -37,21 +37,6 @@ def _best(fn, repeats):
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
-
-
-def _load():
-    return '/'.join(f'{v:.2f}' for v in os.getloadavg())
-
-
-def _table(title, header, rows):
-    print(f'\n{title}   (load average 1/5/15 min: {_load()}, {os.cpu_count()} cores)')
-    cols = [header] + rows
-    widths = [max(len(str(r[i])) for r in cols) for i in range(len(header))]
-    for k, r in enumerate(cols):
-        print('  '.join(str(c).rjust(w) if i else str(c).ljust(w)
-                        for i, (c, w) in enumerate(zip(r, widths))))
-        if k == 0:
-            print('  '.join('-' * w for w in widths))
 
 
 def main():

@@ -22,6 +22,7 @@ Written for every Jazzy release of launch: one substitution per ``PathJoinSubsti
 import os
 
 from ament_index_python.packages import get_package_share_directory
+from gear_ros.core.params import PLANT_MODES
 from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable,
                             Shutdown)
@@ -85,7 +86,7 @@ def generate_launch_description():
         DeclareLaunchArgument('scenario', default_value='baseline', choices=scenarios(),
                               description='scenario preset: config/<scenario>.yaml'),
         DeclareLaunchArgument('mode', default_value='realtime',
-                              choices=['realtime', 'lockstep', 'fast'],
+                              choices=list(PLANT_MODES),
                               description='plant pacing'),
         DeclareLaunchArgument('rate_hz', default_value='1000.0',
                               description='realtime steps per wall second (500 or 500.0)'),

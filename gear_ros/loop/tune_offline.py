@@ -20,9 +20,14 @@ LOCKSTEP = PlantTiming(mode='lockstep', wait_for_subscribers=0)
 
 
 def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, model=None,
-               trace_every=10):
+               trace_every=10, chains=None):
     """
     Run the tuner for ``t_end`` (sim time) or ``periods`` (of the starting forcing period).
+
+    ``chains``: the plant's sensor, actuator and load chains
+    (:class:`~gear_ros.loop.offline.PlantChains`; default ideal). The tuner sees what the
+    sensor measured (as the node does: the measured joint of ``/gear/state``); the trace
+    holds the true ``x``.
 
     Returns a dict: ``windows`` (per window: t, cost, operating point, setting, events),
     ``applied`` (t, setting, reason, abscissa of the setting), ``trace`` (t, x every
@@ -31,7 +36,7 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     """
     if (t_end is None) == (periods is None):
         raise ValueError('give exactly one of t_end or periods')
-    loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile)
+    loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile, chains=chains)
     tuner = Tuner(params, ctrl, model)
     start_plant = loop.plant.plant
     if t_end is None:
@@ -43,13 +48,15 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
         current = loop.plant.plant
         n = max(1, int(round(current.forcing_period / current.dt)))
         loop.run_lockstep(min(n, n_total - loop.plant.k))
-        ks, xs = [], []
-        for k, x, _, _ in loop.states:
+        ks, xs, xms = [], [], []
+        for (k, x, _, _), (_, xm, _, _) in zip(loop.states, loop.measured):
             if k > last_k:
                 ks.append(k)
                 xs.append(x)
+                xms.append(xm)
                 last_k = k
         loop.states.clear()
+        loop.measured.clear()
         if not ks:
             continue
         ks = np.asarray(ks)
@@ -58,7 +65,7 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
         trace_t.extend((ks[sel] * plant.dt).tolist())
         trace_x.extend(xs[sel].tolist())
         ops.append((ks[-1] * plant.dt,) + operating_point(loop.plant.plant))
-        for d in tuner.feed(ks * plant.dt, xs, loop.plant.plant):
+        for d in tuner.feed(ks * plant.dt, np.asarray(xms), loop.plant.plant):
             if params.apply != 'live':
                 continue
             new = with_setting(loop.controller.ctrl, d.setting)

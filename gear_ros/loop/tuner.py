@@ -54,13 +54,18 @@ from gear_ros.core.params import check_fields, param
 import numpy as np
 
 TUNED = ('g1', 'g2', 'tau_d_T', 'tau_v_T')
-METHODS = ('es', 'model')
+METHODS = ('es', 'model', 'bo')
 APPLY = ('live', 'log')
 COSTS = ('amplitude', 'rms')
 UNSAFE_COST = 1e3
 HALVINGS = 4
 DITHER_RATIOS = (1.0, 1.25, 1.5, 1.75)
-GRID_EVERY = 5              # model: the 3^4 grid on every 5th optimisation (and the first)
+GLOBAL_STARTS = 3           # model: local searches from the best distinct grid/memory points
+MEMORY = 8                  # model: local optima remembered as candidate starts
+DISTINCT = 0.1              # box fraction (max norm) between distinct starts / optima
+BO_INIT, BO_ITER = 8, 24    # bo: random probes and GP-guided probes per optimisation
+BO_ACQ = (1000, 2)          # bo: random points and L-BFGS-B restarts per acquisition
+BO_CAP = 10.0               # bo: costs above this (unsafe, diverged) score as this
 MODEL_SETTINGS = {'min_periods': 15, 'max_periods': 150, 'tol': 1e-3, 'settle': 3}
 PERIODS = 'forcing periods'
 
@@ -70,8 +75,9 @@ class TunerParams:
     """What the tuner does, its box, its safety rules (every field a tuner node parameter)."""
 
     active: bool = param(True, 'Tuning on (false: measure and report only)')
-    method: str = param('model', 'Tuning method: es (extremum seeking) or model (offline '
-                        'model at the measured operating point)', choices=METHODS)
+    method: str = param('model', 'Tuning method: es (extremum seeking), model (offline '
+                        'model at the measured operating point, multi-start Nelder-Mead) or '
+                        'bo (the same model, Bayesian optimisation)', choices=METHODS)
     apply: str = param('live', 'Apply policy: live (set the controller) or log (decide and '
                        'record only)', choices=APPLY)
     cost: str = param('amplitude', 'Measured cost: amplitude (half peak-to-peak of x) or rms '
@@ -227,7 +233,8 @@ class Tuner:
         self.safety = Safety(params.min_margin)
         self.lo, self.hi = params.box()
         self.stats = {'periods': 0, 'windows': 0, 'applied': 0, 'unsafe_rejected': 0,
-                      'rollbacks': 0, 'optimisations': 0, 'trials': 0}
+                      'rollbacks': 0, 'optimisations': 0, 'trials': 0,
+                      'model_evaluations': 0}
         self.history = []                      # per window: dict (see :meth:`_window_done`)
         self.best = None                       # (cost, setting tuple, operating point)
         self.cost = math.nan
@@ -243,6 +250,12 @@ class Tuner:
         self._target = None                    # model: (operating point, theta)
         self._seed = None
         self._refine = False
+        self._optima = []                      # model: remembered local optima (theta, cost)
+        self._fresh = True                     # model: the next search is at a new point
+        self.deferred = False                  # True: the host runs searches (request)
+        self.request = None                    # the pending SearchRequest (deferred)
+        self._pending = None
+        self.consumed = 0                      # samples the last feed() took
         self.last_events = []
 
     # ---- configuration at run time ----
@@ -257,6 +270,11 @@ class Tuner:
         self.lo, self.hi = params.box()
         if switched:
             self._z_hat, self._lp, self._target = None, None, None
+
+    def restart_periods(self):
+        """Forget the samples of the period and window in progress (a gap in the samples)."""
+        self._buf_x, self._periods = [], []
+        self._period_start = None
 
     def set_ctrl(self, ctrl):
         """Follow a setting changed outside the tuner (by hand, or refused by the controller)."""
@@ -280,9 +298,16 @@ class Tuner:
         Take samples ``x`` at sim times ``t`` (ascending) measured at ``plant``.
 
         Returns the decisions made (each whole period may make one; ``setting`` None: keep).
+        With :attr:`deferred` set, it stops after the sample that closed a window needing a
+        search (:attr:`request`); :attr:`consumed` says how many samples it took, the host
+        feeds the rest after :meth:`complete`.
         """
         decisions = []
+        self.consumed = 0
         for ti, xi in zip(np.asarray(t, float), np.asarray(x, float)):
+            if self.request is not None:
+                break
+            self.consumed += 1
             if self._period_start is None:
                 self._period_start, self._period_len = ti, plant.forcing_period
             if ti >= self._period_start + self._period_len - 1e-9 and self._buf_x:
@@ -442,57 +467,226 @@ class Tuner:
         moved = self._target is None or max(
             abs(a - b) for a, b in zip(op, self._target[0])) > p.model_retune
         if moved or self._refine:
+            if self.deferred:
+                # the host runs the search (a worker) and calls complete() with the result;
+                # feed() takes no sample until then, so the decisions do not depend on when
+                self.request = self.make_request(plant, fresh=moved)
+                self._pending = (plant, t, cost)
+                return None
+            self._fresh = moved
             self._target = (op, self.optimise(plant))
+        return self._step_to_target(plant, t, cost)
+
+    def _step_to_target(self, plant, t, cost):
         cand = self._safe_step(plant, self._target[1])
         if cand is None:
             return None
-        return self._apply(with_setting(self.ctrl, cand), t, 'model', cost)
+        return self._apply(with_setting(self.ctrl, cand), t, self.params.method, cost)
 
     def model_cost(self, plant, thetas):
         """Model cost of each setting in ``thetas`` at ``plant``; unsafe ones cost UNSAFE_COST."""
-        ctrls = [with_setting(self.ctrl, th) for th in thetas]
-        safe = [self.safety.safe(plant, c) for c in ctrls]
-        out = np.full(len(ctrls), UNSAFE_COST)
-        idx = [i for i, s in enumerate(safe) if s]
-        if idx:
-            amp = self.model.costs(plant, [ctrls[i] for i in idx])
-            out[idx] = np.where(np.isfinite(amp), amp, UNSAFE_COST)
-        return out
+        return model_cost(self.model, self.safety, self.ctrl, plant, thetas)
+
+    # ---- the search (synchronous, or deferred to a worker by the host) ----
+    def make_request(self, plant, fresh=True):
+        """Return the :class:`SearchRequest` of an optimisation at ``plant`` (pure data)."""
+        starts = [] if self._seed is None else [self._seed]
+        starts += [th for th, _ in self._optima]
+        return SearchRequest(plant=plant, ctrl=self.ctrl, params=self.params,
+                             starts=tuple(tuple(float(v) for v in th) for th in starts),
+                             grid=bool(fresh or self._seed is None),
+                             index=self.stats['optimisations'] + 1)
+
+    def finish(self, result):
+        """Take a :class:`SearchResult`: the new target, warm start and remembered optima."""
+        self.stats['optimisations'] += 1
+        self.stats['model_evaluations'] += result.evaluations
+        theta = np.asarray(result.theta, float)
+        self._refine = result.exhausted
+        self._seed = theta
+        z = (theta - self.lo) / (self.hi - self.lo)
+        kept = [(th, v) for th, v in self._optima
+                if np.max(np.abs((np.asarray(th) - self.lo) / (self.hi - self.lo) - z))
+                > DISTINCT]
+        self._optima = ([(theta, result.value)] + kept)[:MEMORY]
+        return theta
+
+    def complete(self, result):
+        """Finish the deferred search of :attr:`request` and decide; return the Decision."""
+        if self.request is None:
+            raise RuntimeError('no search is pending')
+        plant, t, cost = self._pending
+        self.request, self._pending = None, None
+        self._target = (operating_point(plant), self.finish(result))
+        return self._step_to_target(plant, t, cost)
 
     def optimise(self, plant):
         """Return the model optimum over the box at ``plant`` (safe settings only)."""
-        from scipy.optimize import minimize
-        self.stats['optimisations'] += 1
-        span = self.hi - self.lo
-        starts = []
-        if self._seed is not None:
-            z = (self._seed - self.lo) / span
-            starts.append((self.model_cost(plant, [self._seed])[0], z))
-        if self._seed is None or self.stats['optimisations'] % GRID_EVERY == 1:
-            # the grid again now and then: a warm start stays in its basin
-            axes = [np.linspace(0.0, 1.0, 3)] * len(TUNED)
-            grid = np.array(np.meshgrid(*axes, indexing='ij')).reshape(len(TUNED), -1).T
-            costs = self.model_cost(plant, self.lo + grid * span)
-            starts.append((costs.min(), grid[int(np.argmin(costs))]))
+        req = self.make_request(plant, self._fresh)
+        self._fresh = True
+        return self.finish(search(req, self.model, self.safety))
 
-        def f(z):
-            return float(self.model_cost(plant, [self.lo + np.clip(z, 0, 1) * span])[0])
 
-        best = None
-        for _, z0 in starts:                 # one local search per start, the best result
-            signs = np.where(z0 < 0.5, 1.0, -1.0)
-            simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
-                              for i in range(len(TUNED))]
-            res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
-                           options={'maxfev': self.params.model_evals,
-                                    'initial_simplex': simplex, 'xatol': 1e-3, 'fatol': 1e-4})
-            if best is None or res.fun < best.fun:
-                best = res
-        # the search stopped at its budget: continue it from there at the next window
-        self._refine = bool(best.nfev >= self.params.model_evals)
-        theta = self.lo + np.clip(best.x, 0.0, 1.0) * span
-        self._seed = theta
-        return theta
+@dataclass(frozen=True)
+class SearchRequest:
+    """One optimisation of the model at an operating point: all it needs, picklable."""
+
+    plant: object
+    ctrl: object
+    params: object
+    starts: tuple = ()            # settings to start from (warm start, remembered optima)
+    grid: bool = True             # also the 3^4 grid (model) or random probes (bo)
+    index: int = 1                # the optimisation's number (the bo seed)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The setting found, its model cost, whether the budget ran out, model evaluations."""
+
+    theta: tuple
+    value: float
+    exhausted: bool
+    evaluations: int
+
+
+def model_cost(model, safety, ctrl, plant, thetas):
+    """Model cost of each setting in ``thetas`` at ``plant``; unsafe ones cost UNSAFE_COST."""
+    ctrls = [with_setting(ctrl, th) for th in thetas]
+    safe = [safety.safe(plant, c) for c in ctrls]
+    out = np.full(len(ctrls), UNSAFE_COST)
+    idx = [i for i, s in enumerate(safe) if s]
+    if idx:
+        amp = model.costs(plant, [ctrls[i] for i in idx])
+        out[idx] = np.where(np.isfinite(amp), amp, UNSAFE_COST)
+    return out
+
+
+def _distinct(points, k):
+    """Return up to ``k`` of ``points`` ((cost, z) sorted by cost) at least DISTINCT apart."""
+    chosen = []
+    for c, z in points:
+        if c >= UNSAFE_COST:
+            break
+        if all(np.max(np.abs(z - z2)) > DISTINCT for _, z2 in chosen):
+            chosen.append((c, z))
+        if len(chosen) == k:
+            break
+    return chosen
+
+
+def search(req, model=None, safety=None):
+    """
+    Minimise the model over the box at ``req.plant``: the search behind ``model`` and ``bo``.
+
+    ``model``: candidates are the starts (warm start, remembered local optima) and, when
+    ``req.grid``, a 3^4 grid; bounded Nelder-Mead runs from the best ``GLOBAL_STARTS``
+    distinct candidates (a warm start alone stays in its basin when the optimum jumps to
+    another one as the operating point moves). ``bo``: bayes_opt's Gaussian-process
+    optimiser (expected improvement, seeded with ``req.index``: deterministic) over the box,
+    probing the starts first, then ``BO_INIT`` random (on a fresh search) and ``BO_ITER``
+    guided points, on the log cost; unsafe settings score as ``BO_CAP``, so they are never
+    the result.
+    Settings that fail the safety test cost ``UNSAFE_COST``; the result is always safe or
+    the first start (the setting in force when nothing safe is found).
+    """
+    p = req.params
+    model = model or worker_model()
+    safety = safety or worker_safety(p.min_margin)
+    lo, hi = p.box()
+    span = hi - lo
+    before = model.evaluations
+    memo = {}
+
+    def f_theta(thetas):
+        keys = [tuple(np.round(th, 12)) for th in thetas]
+        todo = [i for i, k in enumerate(keys) if k not in memo]
+        if todo:
+            vals = model_cost(model, safety, req.ctrl, req.plant, [thetas[i] for i in todo])
+            for i, v in zip(todo, vals):
+                memo[keys[i]] = float(v)
+        return np.array([memo[k] for k in keys])
+
+    def f(z):
+        return float(f_theta([lo + np.clip(z, 0, 1) * span])[0])
+
+    starts = [np.clip((np.asarray(th) - lo) / span, 0.0, 1.0) for th in req.starts]
+    if p.method == 'bo':
+        best_z, exhausted = _bo(req, f, starts)
+    else:
+        best_z, exhausted = _nelder_mead(req, f_theta, f, starts, lo, span)
+    theta = lo + np.clip(best_z, 0.0, 1.0) * span
+    return SearchResult(tuple(float(v) for v in theta), f(best_z), exhausted,
+                        model.evaluations - before)
+
+
+def _nelder_mead(req, f_theta, f, starts, lo, span):
+    from scipy.optimize import minimize
+    p = req.params
+    cands = [(f(z), z) for z in starts]
+    if req.grid or not cands:
+        axes = [np.linspace(0.0, 1.0, 3)] * len(TUNED)
+        grid = np.array(np.meshgrid(*axes, indexing='ij')).reshape(len(TUNED), -1).T
+        costs = f_theta(lo + grid * span)
+        cands += list(zip(costs, grid))
+    cands.sort(key=lambda c: c[0])
+    chosen = _distinct(cands, GLOBAL_STARTS) or cands[:1]
+    best, exhausted = None, False
+    for _, z0 in chosen:                 # one local search per start, the best result
+        signs = np.where(z0 < 0.5, 1.0, -1.0)
+        simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
+                          for i in range(len(TUNED))]
+        res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
+                       options={'maxfev': p.model_evals, 'initial_simplex': simplex,
+                                'xatol': 1e-3, 'fatol': 1e-4})
+        if best is None or res.fun < best.fun:
+            best, exhausted = res, bool(res.nfev >= p.model_evals)
+    return np.asarray(best.x), exhausted
+
+
+def _bo(req, f, starts):
+    from bayes_opt import acquisition, BayesianOptimization
+
+    class Acquisition(acquisition.ExpectedImprovement):
+        # the library's defaults (10 000 random points, 10 L-BFGS-B restarts per probe) cost
+        # ~1.5 s a probe on this machine; BO_ACQ keeps a probe ~0.25 s
+        def suggest(self, gp, target_space, n_random=10000, n_smart=10, fit_gp=True,
+                    random_state=None):
+            return super().suggest(gp, target_space, n_random=BO_ACQ[0], n_smart=BO_ACQ[1],
+                                   fit_gp=fit_gp, random_state=random_state)
+
+    names = [f'z{i}' for i in range(len(TUNED))]
+
+    def target(**kw):
+        # log cost, capped: an unsafe setting (UNSAFE_COST) scores as an amplitude of BO_CAP
+        c = f(np.array([kw[n] for n in names]))
+        return -math.log(min(max(c, 1e-9), BO_CAP))
+
+    opt = BayesianOptimization(
+        f=target, pbounds={n: (0.0, 1.0) for n in names}, random_state=req.index, verbose=0,
+        allow_duplicate_points=True,
+        acquisition_function=Acquisition(xi=0.01, random_state=req.index))
+    for z in starts:
+        opt.probe(dict(zip(names, z)), lazy=True)
+    opt.maximize(init_points=BO_INIT if req.grid or not starts else 0, n_iter=BO_ITER)
+    best = np.array([opt.max['params'][n] for n in names])
+    if f(best) >= UNSAFE_COST:           # nothing safe found: keep the first start
+        return (starts[0] if starts else best), False
+    return best, False
+
+
+_WORKER = {}
+
+
+def worker_model():
+    """Return this process's :class:`Model` (a worker keeps one across searches)."""
+    return _WORKER.setdefault('model', Model())
+
+
+def worker_safety(min_margin):
+    """Return this process's :class:`Safety` at ``min_margin`` (its cache kept)."""
+    s = _WORKER.setdefault('safety', Safety(min_margin))
+    s.min_margin = min_margin
+    return s
 
 
 def field_names():

@@ -205,6 +205,37 @@ class Model:
         return out['amplitude']
 
 
+class ChainModel(Model):
+    """
+    The model with the plant's sensor, actuator and load chains: ``offline.solve_loop``.
+
+    The cost of a setting is the half peak-to-peak of the *measured* ``x`` over the last
+    ``window`` of ``periods`` forcing periods from the static equilibrium (the chains'
+    seeded noise included: deterministic). One compiled solve per setting (not batched):
+    about 0.3 s each on this machine at ``periods = 100``.
+    """
+
+    def __init__(self, sensor, actuator, load, seed=0, periods=100, window=20):
+        """Take the chains (``loop.presets.preset("lab")`` gives the lab rig's)."""
+        super().__init__()
+        self.chains = (sensor, actuator, load)
+        self.seed, self.periods, self.window = int(seed), int(periods), int(window)
+
+    def costs(self, plant, ctrls, cost='amplitude'):
+        """Return the steady measured amplitude of every setting (NaN: diverged)."""
+        from gear_ros.loop.offline import solve_loop
+        if cost != 'amplitude':
+            raise ValueError('the model method evaluates the amplitude cost only')
+        self.evaluations += len(ctrls)
+        n = int(round(self.window * plant.forcing_period / plant.dt))
+        out = []
+        for c in ctrls:
+            r = solve_loop(plant, c, *self.chains, periods=self.periods, seed=self.seed)
+            xm = r.x_measured[-n:]
+            out.append(0.5 * float(np.ptp(xm)) if r.status == 'finished' else math.nan)
+        return np.array(out)
+
+
 @dataclass
 class Decision:
     """One tuner decision: the setting to apply (None: keep), why, and the window's cost."""

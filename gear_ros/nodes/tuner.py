@@ -1,11 +1,18 @@
 """
 Tuner node ``gear_tuner``: :class:`gear_ros.loop.tuner.Tuner` over ROS.
 
-Inputs: ``/gear/state`` (``x`` and its sim-time stamp) and the plant's ``/diagnostics``
-(status ``gear_plant: loop``: the operating point ``sigma``, ``f0``, ``f``, ``kf`` the plant
-runs at, profile or not; about once per wall second, so under a fast profile the tuner sees the
-operating point up to a second of wall time late). Callbacks only store; a steady timer
-(``TICK_S``) feeds the stored samples to the tuner.
+Inputs: ``/gear/state`` (the measured ``x``, joint ``gear_mesh/measured``, and its sim-time
+stamp) and the operating point ``sigma``, ``f0``, ``f``, ``kf`` it was measured at, known
+per sample without waiting for the plant's 1 Hz diagnostics: the plant's parameters (the same
+params file; changes by hand from the plant's ``/parameter_events``, node ``plant_node``,
+applied on arrival) and the operating profile it plays (parameter ``profile``, the same
+preset or file as the plant's: the tuner plays it too, per step of the sample's stamp). The
+plant's diagnostics are only a fallback when neither is known (``profile`` empty and no
+event yet): then the operating point follows them. Callbacks only store; a steady timer
+(``TICK_S``) hands the samples to :class:`gear_ros.loop.tuner_host.TunerHost`, which feeds
+the tuner and never waits: the model and bo searches run in a worker process (one, spawned
+on first use; the compiled model would hold a thread's GIL), and the samples after a window
+that needs a search wait for its result, so the decisions do not depend on how long it takes.
 
 Output: each live decision sets ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T`` on the controller
 through its ``set_parameters`` service (``controller`` parameter: the node name) with an
@@ -19,24 +26,29 @@ Parameters: every ``TunerParams`` field (``active``, ``method``, ``apply``, box,
 margin, ES gains: all can change at run time, e.g. ``ros2 param set /gear_tuner method es``),
 the plant's model fields (the model method's plant, read from the same params file; the
 operating point comes from the plant's diagnostics) and the controller's tuned fields (the
-starting setting). The model method's optimisation runs in the timer callback (up to seconds
-on this machine): services wait for it, the loop does not (lockstep waits for forces, not for
-the tuner).
+starting setting). The work per tick is bounded (the samples since the last tick and a few
+stability checks); services and subscriptions never wait for a search.
 """
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+import multiprocessing
 import sys
 
 from gear_ros import topics
 from gear_ros.core import ControllerParams, PlantParams, validate_controller, validate_plant
+from gear_ros.io.rerun_sink import parameter_event_values
+from gear_ros.loop.profiles import load_profile, ProfilePlayer
 from gear_ros.loop.tuner import TUNED, Tuner, TunerParams, validate_tuner, with_setting
+from gear_ros.loop.tuner_host import TunerHost
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_parameter_events
 
 TICK_S = 0.05
 DIAGNOSTICS_S = 1.0
@@ -65,9 +77,22 @@ class TunerNode(Node):
             'controller', 'gear_controller', ParameterDescriptor(
                 description='Name of the controller node whose parameters are tuned',
                 read_only=True)).value
+        self._plant_node = self.declare_parameter(
+            'plant_node', 'gear_plant', ParameterDescriptor(
+                description='Name of the plant node whose parameter events give the '
+                            'operating point', read_only=True)).value
+        profile_name = self.declare_parameter(
+            'profile', '', ParameterDescriptor(
+                description='The operating profile the plant plays (the same preset or file '
+                            'as the profile parameter of the plant; empty: none)',
+                read_only=True)).value
         snap = self._gate.snapshot
-        self.plant = snap['plant']
+        self.plant = self._gate_plant = snap['plant']
+        profile = load_profile(profile_name, self.plant) if profile_name else None
+        self._player = None if profile is None else ProfilePlayer(profile, self.plant)
+        self._known = self._player is not None     # else the diagnostics until an event
         self.tuner = Tuner(snap['tuner'], snap['ctrl'])
+        self.host = TunerHost(self.tuner, _WorkerPool())
         self._samples = []
         self._client = self.create_client(SetParameters, f'/{target}/set_parameters')
         self._in_flight = None
@@ -76,6 +101,8 @@ class TunerNode(Node):
         self.create_subscription(conversions.STATE_MSG, topics.STATE, self._on_state, GEAR_QOS)
         self.create_subscription(conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS,
                                  self._on_diagnostics, DIAGNOSTICS_QOS)
+        self.create_subscription(ParameterEvent, topics.PARAMETER_EVENTS,
+                                 self._on_parameter_event, qos_profile_parameter_events)
         self._diag_pub = self.create_publisher(conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS,
                                                DIAGNOSTICS_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -87,16 +114,39 @@ class TunerNode(Node):
 
     # ---- callbacks store ----
     def _on_state(self, msg):
-        parsed = conversions.state_from_msg(msg)
+        parsed = conversions.measurement_from_msg(msg)
         if parsed is None:
             return
-        ns, x, _, _ = parsed
+        ns, x, _ = parsed
         if ns <= self._newest_ns and self._samples:
             return                             # a re-sent state (lockstep) or a stray one
         self._newest_ns = ns
-        self._samples.append((ns * 1e-9, x))
+        self._samples.append((ns, x))
+
+    def _on_parameter_event(self, msg):
+        node, values = parameter_event_values(msg)
+        if node.lstrip('/') != self._plant_node.lstrip('/'):
+            return
+        updates = {n: float(values[n]) for n in OPERATING if n in values}
+        if not updates:
+            return
+        self._known = True
+        self.plant = replace(self.plant, **updates)
+        if self._player is not None:
+            self._player.rebase(self.plant)
+        self.get_logger().info('operating point from the plant: ' + ', '.join(
+            f'{n} = {v:g}' for n, v in updates.items()))
+
+    def plant_at(self, k):
+        """Return the plant parameters of step ``k`` (the profile played on the base)."""
+        if self._player is None:
+            return self.plant
+        # the state stamped k ended step k - 1: the values held over that step
+        return replace(self._player.base, **self._player.values_for_step(max(k - 1, 0)))
 
     def _on_diagnostics(self, msg):
+        if self._known:
+            return
         for status in msg.status:
             if status.name != PLANT_STATUS:
                 continue
@@ -109,6 +159,13 @@ class TunerNode(Node):
                 self.plant = replace(self.plant, **updates)
 
     def _on_params(self, snapshot, names):
+        plant = snapshot['plant']
+        if plant != self._gate_plant:
+            self._gate_plant = plant
+            self.plant = replace(self.plant, **{n: getattr(plant, n) for n in names
+                                                if hasattr(plant, n)})
+            if self._player is not None:
+                self._player.rebase(self.plant)
         self.tuner.set_params(snapshot['tuner'])
         if any(n in TUNED for n in names):
             self.tuner.set_ctrl(snapshot['ctrl'])
@@ -117,16 +174,22 @@ class TunerNode(Node):
     # ---- the tick works ----
     def _tick(self):
         samples, self._samples = self._samples, []
-        if samples:
-            t = [s[0] for s in samples]
-            x = [s[1] for s in samples]
-            for d in self.tuner.feed(t, x, self.plant):
-                setting = ', '.join(f'{n} = {v:.5g}' for n, v in zip(TUNED, d.setting))
-                self.get_logger().info(
-                    f'{d.reason}: {setting} (window cost {d.cost:.5g})'
-                    + ('' if self.tuner.params.apply == 'live' else ' [log only]'))
-                if self.tuner.params.apply == 'live':
-                    self._waiting = d
+        dt = self.plant.dt
+        if self._player is None:
+            if samples:
+                self.host.push([ns * 1e-9 for ns, _ in samples], [x for _, x in samples],
+                               self.plant)
+        else:
+            for ns, x in samples:              # the profile moves the plant every step
+                k = conversions.step_index(ns, dt)
+                self.host.push([ns * 1e-9], [x], self.plant_at(k))
+        for d in self.host.poll():
+            setting = ', '.join(f'{n} = {v:.5g}' for n, v in zip(TUNED, d.setting))
+            self.get_logger().info(
+                f'{d.reason}: {setting} (window cost {d.cost:.5g})'
+                + ('' if self.tuner.params.apply == 'live' else ' [log only]'))
+            if self.tuner.params.apply == 'live':
+                self._waiting = d
         self._send()
 
     def _send(self):
@@ -167,12 +230,37 @@ class TunerNode(Node):
                   **{k: state[k] for k in ('periods', 'windows', 'trials', 'applied',
                                            'rollbacks', 'unsafe_rejected', 'optimisations')},
                   'sent': len(self.sent), 'rejected_by_controller': self.rejected,
+                  'searching': self.host.busy, 'samples_waiting': self.host.held,
+                  'samples_dropped': self.host.dropped_samples,
                   **{n: getattr(self.plant, n) for n in OPERATING}}
         level = conversions.OK if not self.rejected else conversions.WARN
         message = 'tuning' if state['active'] else 'inactive (measuring only)'
         self._diag_pub.publish(conversions.diagnostics(
             self._newest_ns, 'gear_tuner: tuning', level, message, values,
             hardware_id='gear_tuner'))
+
+    def destroy_node(self):
+        """Stop the search worker (a search in progress is abandoned), then the node."""
+        self.host.executor.shutdown()
+        super().destroy_node()
+
+
+class _WorkerPool:
+    """One spawned worker process for the searches, started on the first one."""
+
+    def __init__(self):
+        self._pool = None
+
+    def submit(self, fn, *args):
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context('spawn'))
+        return self._pool.submit(fn, *args)
+
+    def shutdown(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
 
 def main(args=None):

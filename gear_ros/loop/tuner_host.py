@@ -66,26 +66,27 @@ class TunerHost:
     def poll(self):
         """Feed what can be fed without waiting; return the decisions made (in order)."""
         decisions = []
-        if self.future is not None:
-            if not self.future.done():
+        while True:
+            if self.future is not None:
+                if not self.future.done():
+                    return decisions
+                result, self.future = self.future.result(), None
+                d = self.tuner.complete(result)
+                if d is not None:
+                    decisions.append(d)
+            while self._queue and self.tuner.request is None:
+                t, x, plant = self._queue[0]
+                decisions.extend(self.tuner.feed(t, x, plant))
+                n = self.tuner.consumed
+                self._held -= n
+                if n < t.size:
+                    self._queue[0] = (t[n:], x[n:], plant)
+                else:
+                    self._queue.popleft()
+            if self.tuner.request is None:
                 return decisions
-            result, self.future = self.future.result(), None
-            d = self.tuner.complete(result)
-            if d is not None:
-                decisions.append(d)
-        while self._queue and self.tuner.request is None:
-            t, x, plant = self._queue[0]
-            decisions.extend(self.tuner.feed(t, x, plant))
-            n = self.tuner.consumed
-            self._held -= n
-            if n < t.size:
-                self._queue[0] = (t[n:], x[n:], plant)
-            else:
-                self._queue.popleft()
-        if self.tuner.request is not None and self.future is None:
             self.searches += 1
             self.future = self.executor.submit(search, self.tuner.request)
-        return decisions
 
 
 class InlineExecutor:

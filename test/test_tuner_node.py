@@ -50,6 +50,7 @@ def test_tuner_node_sets_the_controller_through_its_service(ros_context):
     thread.start()
     try:
         assert wait_until(lambda: len(tuner.sent) >= 2, timeout=240.0)
+        assert tuner.host.searches >= 1         # the model searches ran in the worker
         assert wait_until(lambda: tuple(getattr(ctrl.loop.ctrl, n) for n in TUNED) in {
             d.setting for d in tuner.sent})
         assert all(ctrl.get_parameter(n).value in {d.setting[i] for d in tuner.sent}
@@ -68,8 +69,30 @@ def test_tuner_node_sets_the_controller_through_its_service(ros_context):
         assert tuner.tuner.stats['applied'] == applied
         (bad,) = tuner.set_parameters([Parameter('method', value='pid')])
         assert not bad.successful and tuner.tuner.params.method == 'model'
+        # the operating point follows the plant's parameter events (not its 1 Hz diagnostics)
+        (res,) = plant.set_parameters([Parameter('sigma', value=0.05)])
+        assert res.successful
+        assert wait_until(lambda: tuner.plant.sigma == 0.05, timeout=30.0)
     finally:
         executor.shutdown(timeout_sec=2.0)
         thread.join(timeout=5.0)
         for node in (plant, tuner, ctrl, observer):
             node.destroy_node()
+
+
+def test_tuner_node_plays_the_plant_profile_per_step(ros_context):
+    """With ``profile``, the operating point of a sample is the profile's at its step."""
+    plant_p, ctrl_p = load_scenario('baseline')
+    params = [Parameter(k, value=v) for k, v in {**vars(plant_p), **vars(ctrl_p)}.items()
+              if k != 'enabled'] + [Parameter('profile', value='run_up')]
+    tuner = TunerNode(context=ros_context, parameter_overrides=params)
+    try:
+        dt = plant_p.dt
+        for k in (0, 5000, 10000 + 7, 150000, 310001, 330000):
+            t_mid = (k - 1 + 0.5) * dt          # the step that ended at the stamp k
+            # run_up: -0.3 held for 100, ramped to +0.3 over 3000, then held
+            expected = -0.3 + 0.6 * min(max(t_mid - 100.0, 0.0), 3000.0) / 3000.0
+            assert tuner.plant_at(k).sigma == pytest.approx(expected, abs=1e-12)
+            assert tuner.plant_at(k).f == plant_p.f
+    finally:
+        tuner.destroy_node()

@@ -25,7 +25,6 @@ import time
 
 from gear_ros.core.params import ControllerParams, PlantParams
 from gear_ros.core.stability import equilibrium_stability
-from gear_ros.loop.offline import PlantChains
 from gear_ros.loop.presets import preset
 from gear_ros.loop.tune_offline import run_tuning
 from gear_ros.loop.tuner import ChainModel, Model, Safety, TunerParams, with_setting
@@ -114,7 +113,7 @@ def main():
             periods = (LAB_PERIODS if lab else PERIODS)[method]
             params = TunerParams(method=method, model_evals=40 if lab else 60)
             model = ChainModel(*lab) if lab and method != 'es' else None
-            chains = PlantChains(plant, *lab) if lab else None
+            chains = (*lab, 0) if lab else None
             t0 = time.perf_counter()
             r = run_tuning(plant, ControllerParams(), params, periods=periods, model=model,
                            chains=chains)

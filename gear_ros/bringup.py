@@ -31,8 +31,10 @@ from gear_ros.core import scenario_path
 from gear_ros.core.params import PLANT_MODES
 
 PLANT, CONTROLLER, RECORDER, RERUN_BRIDGE = 'plant', 'controller', 'recorder', 'rerun_bridge'
+TUNER = 'tuner'
 MODULES = {PLANT: 'gear_ros.nodes.plant', CONTROLLER: 'gear_ros.nodes.controller',
-           RECORDER: 'gear_ros.nodes.recorder', RERUN_BRIDGE: 'gear_ros.nodes.rerun_bridge'}
+           RECORDER: 'gear_ros.nodes.recorder', RERUN_BRIDGE: 'gear_ros.nodes.rerun_bridge',
+           TUNER: 'gear_ros.nodes.tuner'}
 NODE_NAMES = {PLANT: 'gear_plant', CONTROLLER: 'gear_controller'}
 
 
@@ -83,12 +85,14 @@ class Bringup:
     ``stop_with_parent``: the children get SIGTERM if this process dies without stopping them
     (a SIGKILL; Linux ``PR_SET_PDEATHSIG``, tied to the thread that starts them: only for a
     process that starts them from its main thread, as ``gear-ros bringup`` does).
+    ``tuner_params``: also start the tuner node (``gear_ros.nodes.tuner``, the same params
+    file, these parameters; None: no tuner). It is stopped with the sinks, after the loop.
     """
 
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
                  domain_id=None, log_dir=None, controller=True, loop_cpus='auto',
-                 stop_with_parent=False):
+                 stop_with_parent=False, tuner_params=None):
         if mode not in PLANT_MODES:
             raise ValueError(f'mode must be one of {", ".join(PLANT_MODES)}, got {mode!r}')
         if loop_cpus == 'auto':
@@ -106,6 +110,7 @@ class Bringup:
             self._plant_params['rate_hz'] = float(rate_hz)
         self._controller_params = dict(controller_params or {})
         self._want_controller = controller
+        self._tuner_params = None if tuner_params is None else dict(tuner_params)
         self._domain_id = domain_id
         self._log_dir = None if log_dir is None else Path(log_dir)
         self._stop_with_parent = stop_with_parent
@@ -137,6 +142,9 @@ class Bringup:
                                                '--scenario', str(self.scenario_file)])
             if self._want_controller:
                 self.start_controller()
+            if self._tuner_params is not None:
+                self.start_node(TUNER, params=self._tuner_params,
+                                params_file=self.scenario_file)
             subscribers = len(self.processes)          # all of them subscribe to the state
             self.start_node(PLANT, params={'wait_for_subscribers': subscribers, **self._params,
                                            **self._plant_params},

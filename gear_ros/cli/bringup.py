@@ -38,6 +38,11 @@ def add_arguments(parser):
                         help='sensor, actuator and load chains for the plant: a preset, or a '
                              'params file with sensor.*, actuator.*, load.*, seed (default: '
                              'ideal)')
+    parser.add_argument('--profile', metavar='NAME|FILE.yaml',
+                        help='operating profile the plant plays (run_up, load_step or a YAML '
+                             'file; the tuner plays it too)')
+    parser.add_argument('--tuner', choices=('es', 'model', 'bo'),
+                        help='also run the tuner node with this method (apply live)')
     parser.add_argument('--record', metavar='FILE.mcap', help='also record the run to MCAP')
     parser.add_argument('--rerun', metavar='FILE.rrd', help='also save a Rerun recording')
     parser.add_argument('--duration', type=float, metavar='S',
@@ -89,6 +94,12 @@ def check(args):
     if args.record and args.rerun and Path(args.record).resolve() == Path(args.rerun).resolve():
         raise UsageError('--record and --rerun must be different files')
     _check_log_dir(args.log_dir)
+    if getattr(args, 'profile', None):
+        from gear_ros.loop.profiles import load_profile
+        try:
+            load_profile(args.profile, load_scenario(path)[0])
+        except (ValueError, OSError) as exc:
+            raise UsageError(f'--profile {args.profile}: {exc}') from None
     loop_cpus(args)
     chain_parameters(args)
     import os
@@ -150,9 +161,12 @@ def run(args):
     path = check(args)
     from gear_ros.bringup import Bringup
     from gear_ros.nodes.runtime import StopSignals
+    profile = {'profile': str(args.profile)} if getattr(args, 'profile', None) else {}
+    tuner = getattr(args, 'tuner', None)
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
                    rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args),
-                   plant_params=chain_parameters(args), stop_with_parent=True)
+                   plant_params={**chain_parameters(args), **profile}, stop_with_parent=True,
+                   tuner_params=None if tuner is None else {'method': tuner, **profile})
     exited = None
     with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
         try:

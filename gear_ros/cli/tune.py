@@ -1,4 +1,11 @@
-"""``gear-ros tune``: the online tuner over the offline loop (lockstep, deterministic)."""
+"""
+``gear-ros tune``: the online tuner over the offline loop (lockstep, deterministic).
+
+``--check FILE.mcap`` instead reads a recording (``gear-ros bringup --tuner ... --record``)
+and re-checks every setting the controller took (its ``/parameter_events``) with a fresh
+exact stability computation at every static load ``f0`` the plant reported: exit 1 when one
+is unstable or within the margin.
+"""
 import json
 from pathlib import Path
 
@@ -14,8 +21,16 @@ def add_arguments(parser):
     add_scenario_arguments(parser)
     parser.add_argument('--profile', help='operating profile: a preset (run_up, load_step) or '
                                           'a YAML file (default: none, fixed conditions)')
-    parser.add_argument('--method', choices=('es', 'model'), default='model',
-                        help='extremum seeking or the offline model (default: model)')
+    parser.add_argument('--method', choices=('es', 'model', 'bo'), default='model',
+                        help='extremum seeking, the offline model (multi-start Nelder-Mead) '
+                             'or the offline model by Bayesian optimisation (default: model)')
+    parser.add_argument('--chains', choices=('ideal', 'lab', 'degraded'), default='ideal',
+                        help='sensor, actuator and load chain preset of the plant; model and '
+                             'bo then use the chain model (default: ideal)')
+    parser.add_argument('--check', type=Path, metavar='FILE.mcap',
+                        help='re-check the settings applied in a recording (no tuning run)')
+    parser.add_argument('--margin', type=float, default=None,
+                        help='--check: the required margin (default: the tuner default)')
     parser.add_argument('--periods', type=positive_int, default=None,
                         help='forcing periods to run (default: the profile length, else 100)')
     parser.add_argument('--tuner', dest='tuner_overrides', action='append', default=[],
@@ -56,12 +71,80 @@ def tuner_params(method, overrides):
     return params
 
 
+def check_recording(path, plant, ctrl, min_margin):
+    """
+    Return the settings the controller took in recording ``path``, each re-checked.
+
+    A dict: ``settings`` (each ``{'log_time_ns', 'setting', 'abscissa'}``: the worst
+    rightmost root over the ``f0`` values seen), ``f0`` (the static loads checked),
+    ``unstable`` (count with abscissa > -min_margin or no equilibrium), ``max_abscissa``.
+    """
+    import math
+    from gear_ros.cli.analyze import load_operating_points
+    from gear_ros.core.stability import equilibrium_stability
+    from gear_ros.io import bag_io
+    from gear_ros.loop.tuner import setting_of, TUNED
+    from dataclasses import replace
+    f0s = sorted({plant.f0} | {p['f0'] for p in load_operating_points(path)})
+    events = {}
+    for c in bag_io.parameter_timeline(path):
+        if c.node.lstrip('/') == 'gear_controller' and c.name in TUNED and c.kind == 'changed':
+            events.setdefault(c.log_time_ns, {})[c.name] = float(c.value)
+    current = ctrl
+    settings = []
+    for log_ns in sorted(events):
+        current = replace(current, **events[log_ns])
+        worst = -math.inf
+        for f0 in f0s:
+            try:
+                res = equilibrium_stability(replace(plant, f0=f0), current)
+                a = res.spectrum.abscissa if res.stable or math.isfinite(
+                    res.spectrum.abscissa) else math.inf
+            except ValueError:
+                a = math.inf
+            worst = max(worst, a)
+        settings.append({'log_time_ns': log_ns, 'abscissa': worst,
+                         'setting': dict(zip(TUNED, setting_of(current).tolist()))})
+    bad = sum(not (s['abscissa'] <= -min_margin) for s in settings)
+    return {'settings': settings, 'f0': f0s, 'unstable': bad,
+            'max_abscissa': max((s['abscissa'] for s in settings), default=math.nan)}
+
+
+def _run_check(args, plant, ctrl):
+    from gear_ros.loop.tuner import TunerParams
+    if not args.check.is_file():
+        raise UsageError(f'--check {args.check}: no such file')
+    margin = TunerParams().min_margin if args.margin is None else args.margin
+    try:
+        report = check_recording(args.check, plant, ctrl, margin)
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'--check {args.check}: {exc}') from None
+    if args.json:
+        print(json.dumps({k: v for k, v in report.items() if k != 'settings'}
+                         | {'settings_applied': len(report['settings'])}, default=float))
+    else:
+        print(f'{args.check}: {len(report["settings"])} settings applied to the controller, '
+              f'{report["unstable"]} unstable or within the margin {margin:g} (checked at f0 '
+              + ', '.join(f'{f:g}' for f in report['f0'])
+              + f'); max abscissa {report["max_abscissa"]:.4g}')
+    return 1 if report['unstable'] else 0
+
+
 def run(args):
     """Run the verb."""
     from gear_ros.loop.profiles import load_profile
     from gear_ros.loop.tune_offline import run_tuning
+    from gear_ros.loop.tuner import ChainModel
     plant, ctrl = resolve(args)
+    if args.check is not None:
+        return _run_check(args, plant, ctrl)
     params = tuner_params(args.method, args.tuner_overrides)
+    chains = model = None
+    if args.chains != 'ideal':
+        from gear_ros.loop.presets import preset
+        lab = preset(args.chains)
+        chains = (*lab, 0)
+        model = None if args.method == 'es' else ChainModel(*lab)
     profile = None
     if args.profile:
         try:
@@ -76,7 +159,7 @@ def run(args):
         kw = {'t_end': profile.duration}
     else:
         kw = {'periods': 100}
-    record = run_tuning(plant, ctrl, params, profile=profile, **kw)
+    record = run_tuning(plant, ctrl, params, profile=profile, chains=chains, model=model, **kw)
     summary = {'scenario': str(args.scenario), 'profile': profile.name if profile else None,
                'method': params.method, 'status': record['status'],
                'final': record['final'], 'final_cost': record['state']['cost'],

@@ -24,8 +24,8 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     """
     Run the tuner for ``t_end`` (sim time) or ``periods`` (of the starting forcing period).
 
-    ``chains``: the plant's sensor, actuator and load chains
-    (:class:`~gear_ros.loop.offline.PlantChains`; default ideal). The tuner sees what the
+    ``chains``: the plant's sensor, actuator and load chains, ``(SensorParams,
+    ActuatorParams, LoadParams, seed)`` (``PlantLoop``'s; default ideal). The tuner sees what the
     sensor measured (as the node does: the measured joint of ``/gear/state``); the trace
     holds the true ``x``.
 

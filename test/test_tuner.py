@@ -79,14 +79,15 @@ def test_rate_limits_bound_every_step():
 
 
 def test_rollback_to_the_last_good_setting_when_the_cost_jumps():
+    """The load changes: the cost grows 1.6x, far beyond what the model predicts (< 1.07)."""
     params = TunerParams(settle_periods=0, window_periods=2, rollback_factor=1.5)
     tuner = FixedTarget(params, ControllerParams())
     tuner.target = np.array([0.3, -0.3, 0.3, 0.5])
-    sine(tuner, 0.3, 6)
-    decisions = sine(tuner, 0.3 * 1.6, 4)          # the load changes: the cost grows 1.6x
+    sine(tuner, 1.0, 6)
+    decisions = sine(tuner, 1.6, 4)
     assert [d.reason for d in decisions] == ['model', 'rollback']
     i = next(i for i, w in enumerate(tuner.history) if w['events'] == ['rollback'])
-    assert tuner.history[i]['cost'] == pytest.approx(0.48, rel=1e-3)
+    assert tuner.history[i]['cost'] == pytest.approx(1.6, rel=1e-3)
     # back to the setting of the last window that passed (not the one in force)
     assert decisions[1].setting == tuner.history[i - 1]['setting']
     assert decisions[1].setting != tuner.history[i]['setting']
@@ -95,8 +96,28 @@ def test_rollback_to_the_last_good_setting_when_the_cost_jumps():
     # 1.4x is below the factor: no rollback
     tuner2 = FixedTarget(params, ControllerParams())
     tuner2.target = tuner.target
-    sine(tuner2, 0.3, 6)
-    assert all(d.reason != 'rollback' for d in sine(tuner2, 0.3 * 1.4, 4))
+    sine(tuner2, 1.0, 6)
+    assert all(d.reason != 'rollback' for d in sine(tuner2, 1.4, 4))
+
+
+class Predicts:
+    """A model that predicts a steady amplitude of 2 for every setting."""
+
+    evaluations = 0
+
+    def costs(self, plant, ctrls, cost='amplitude'):
+        return np.full(len(ctrls), 2.0)
+
+
+def test_a_rise_the_model_predicted_is_no_reason_to_roll_back():
+    """Crossing from one basin to another: the model expects the worse window, ES does not."""
+    params = TunerParams(settle_periods=0, window_periods=2, rollback_factor=1.5)
+    tuner = FixedTarget(params, ControllerParams(), model=Predicts())
+    tuner.target = np.array([0.3, -0.3, 0.3, 0.5])
+    sine(tuner, 1.0, 6)
+    decisions = sine(tuner, 1.6, 4)
+    assert 'rollback' not in [d.reason for d in decisions] and tuner.stats['rollbacks'] == 0
+    assert any(w['events'] == ['expected_rise'] for w in tuner.history)
 
 
 def test_log_policy_decides_but_applies_nothing():

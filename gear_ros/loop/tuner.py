@@ -44,7 +44,10 @@ Safety (both methods, every setting before it is applied):
   last applied setting;
 * rollback: when a window's cost exceeds ``rollback_factor`` times the cost of the last good
   window and the setting differs from that window's, the last good setting is applied again
-  (``rollbacks``); the reference is then taken afresh;
+  (``rollbacks``); the reference is then taken afresh. The model methods first ask the model:
+  a rise it predicted for the setting in force (within ``rollback_factor`` of its steady
+  cost: the way from one basin of the optimum to another crosses worse settings) is no
+  reason to roll back (event ``expected_rise``); a load change it did not predict is;
 * ``apply='log'`` computes and records every decision but applies nothing.
 """
 from dataclasses import dataclass, fields, replace
@@ -401,6 +404,10 @@ class Tuner:
             self._good = (cost, self.ctrl)
             return None
         good_cost, good_ctrl = self._good
+        if cost > self.params.rollback_factor * good_cost and self._expected(plant, cost):
+            self.last_events.append('expected_rise')
+            self._good = (cost, self.ctrl)
+            return None
         if cost > self.params.rollback_factor * good_cost:
             if setting_of(good_ctrl).tolist() != list(theta):
                 self.stats['rollbacks'] += 1
@@ -412,6 +419,14 @@ class Tuner:
             return None
         self._good = (cost, self.ctrl)             # the reference: the last window that passed
         return None
+
+    def _expected(self, plant, cost):
+        """Return True when the model predicted ``cost`` for the setting in force (model, bo)."""
+        if self.params.method == 'es' or self.params.cost != 'amplitude':
+            return False
+        self.stats['model_evaluations'] += 1
+        pred = self.model_cost(plant, [setting_of(self.ctrl)])[0]
+        return pred < UNSAFE_COST and cost <= self.params.rollback_factor * pred
 
     def _limit(self, theta):
         """Clip ``theta`` to the box and the rate limits since the last applied setting."""

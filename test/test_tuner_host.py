@@ -24,7 +24,7 @@ PARAMS = TunerParams(window_periods=2, settle_periods=1, rate_g1=0.05, rate_g2=0
 
 
 def fake_search(req, model=None, safety=None):
-    """A deterministic target from the request: its operating point and number."""
+    """Return a deterministic target from the request: its operating point and number."""
     s = req.plant.sigma
     theta = (0.15 + 0.3 * s, -0.1 - 0.2 * s, 0.25 + 0.1 * (req.index % 3), 0.3)
     return SearchResult(theta, 0.1, req.index % 4 == 0, 1)
@@ -37,7 +37,7 @@ def cheap_search(monkeypatch):
 
 
 def stream(n_periods=60, seed=3):
-    """Samples of a sine whose amplitude and operating point (sigma) drift: (t, x, plant)."""
+    """Return samples of a sine whose amplitude and sigma drift: (t, x, plant) per period."""
     rng = np.random.default_rng(seed)
     out, t = [], 0.0
     for i in range(n_periods):

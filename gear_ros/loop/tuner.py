@@ -25,14 +25,24 @@ Methods (``method``):
   safety hooks.)
 * ``model``: at the measured operating point ``(sigma, f0, f, kf)`` the offline model (the
   steady amplitude of ``core.solve``'s ``sampled`` law at the plant's ``dt``,
-  ``core.sweep.steady_batch``) is minimised over the box by scipy's bounded Nelder-Mead,
-  started from the last optimum (warm start) and, on the first and every ``GRID_EVERY``-th
-  optimisation, also from the best point of a 3^4 grid (a warm start alone stays in its
-  basin); the best result wins. A search that ran out of its ``model_evals`` budget goes on
-  from its result at the next window (at a constant operating point too). Settings that fail
-  the safety test cost ``UNSAFE_COST``. It re-optimises when the operating point moves by more
-  than ``model_retune``; the applied setting moves toward the optimum under the rate limits,
-  window by window.
+  ``core.sweep.steady_batch``; or :class:`ChainModel` with the plant's chains) is minimised
+  over the box by scipy's bounded Nelder-Mead (:func:`search`), multi-start: the candidates
+  are the last optimum (warm start), the local optima found before (up to ``MEMORY``) and,
+  whenever the operating point moved, a 3^4 grid; Nelder-Mead runs from the best
+  ``GLOBAL_STARTS`` candidates at least ``DISTINCT`` apart, the best result wins (a warm start
+  alone stays in its basin when the optimum jumps to another one along a run-up). A search
+  that ran out of its ``model_evals`` budget goes on from its result at the next window.
+  Settings that fail the safety test cost ``UNSAFE_COST``. It re-optimises when the operating
+  point moves by more than ``model_retune``; the applied setting moves toward the optimum
+  under the rate limits, window by window.
+* ``bo``: the same model and candidates, minimised by Bayesian optimisation (the
+  ``bayesian-optimization`` package: a Gaussian process on the log cost, expected
+  improvement, seeded per search: deterministic) instead of grid + Nelder-Mead.
+
+A host that must not wait (the tuner node) sets :attr:`Tuner.deferred`: a window needing a
+search then leaves it in :attr:`Tuner.request` (a picklable :class:`SearchRequest`), feeding
+stops there, and :meth:`Tuner.complete` takes the :class:`SearchResult` and decides
+(:class:`gear_ros.loop.tuner_host.TunerHost` runs it on a worker).
 
 Safety (both methods, every setting before it is applied):
 

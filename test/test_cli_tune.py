@@ -42,3 +42,38 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def _setting_event(t_ns, setting):
+    entries = [{'name': n, 'value': {'type': 3, 'double_value': float(v)}}
+               for n, v in zip(('g1', 'g2', 'tau_d_T', 'tau_v_T'), setting)]
+    return {'stamp': {'sec': t_ns // 10**9, 'nanosec': t_ns % 10**9}, 'node': '/gear_controller',
+            'new_parameters': [], 'changed_parameters': entries, 'deleted_parameters': []}
+
+
+@pytest.mark.parametrize('settings, code, unstable', [
+    ([(0.2, -0.1, 0.25, 0.25), (0.3, -0.3, 0.3, 0.05)], 0, 0),
+    ([(0.2, -0.1, 0.25, 0.25), (-0.2, 0.2, 0.05, 0.05)], 1, 1),   # the study's poor setting
+])
+def test_check_reads_the_settings_back_from_a_recording(tmp_path, settings, code, unstable):
+    from gear_ros.io import bag_io
+    path = tmp_path / 'run.mcap'
+    with bag_io.Ros2McapWriter(path) as w:
+        w.add_topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
+        for i, s in enumerate(settings):
+            w.write('/parameter_events', _setting_event(10**9 * (i + 1), s), 10**9 * (i + 1))
+    proc = gear_ros('tune', '--check', path, '--json')
+    assert proc.returncode == code, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report['settings_applied'] == 2 and report['unstable'] == unstable
+
+
+def test_bo_method_lowers_the_cost_and_stays_safe():
+    proc = gear_ros('tune', '--method', 'bo', '--periods', 14, '--json',
+                    '--tuner', 'window_periods=2', '--tuner', 'settle_periods=1',
+                    '--tuner', 'rate_g2=0.05')
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary['method'] == 'bo'
+    assert summary['final_cost'] < 0.7 * summary['first_cost']
+    assert summary['max_abscissa_applied'] <= -0.01

@@ -16,9 +16,11 @@ from gear_ros.nodes.plant import PlantNode
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS
 from gear_ros.nodes.tuner import TunerNode
 import pytest
+from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_parameter_events
 from support import wait_until
 
 pytestmark = pytest.mark.ros
@@ -33,8 +35,12 @@ def test_tuner_node_sets_the_controller_through_its_service(ros_context):
     tuner_params = [Parameter(k, value=v) for k, v in common.items() if k != 'enabled'] + [
         Parameter('window_periods', value=2), Parameter('settle_periods', value=1),
         Parameter('model_evals', value=15)]
-    seen = []
+    seen, events = [], []
     observer = rclpy.create_node('observer', context=ros_context)
+    observer.create_subscription(
+        ParameterEvent, '/parameter_events',
+        lambda m: events.append({p.name for p in m.changed_parameters})
+        if m.node.lstrip('/') == 'gear_controller' else None, qos_profile_parameter_events)
     observer.create_subscription(
         conversions.DIAGNOSTICS_MSG, '/diagnostics',
         lambda m: seen.extend(s for s in m.status if s.name == 'gear_tuner: tuning'),
@@ -51,6 +57,9 @@ def test_tuner_node_sets_the_controller_through_its_service(ros_context):
     try:
         assert wait_until(lambda: len(tuner.sent) >= 2, timeout=240.0)
         assert tuner.host.searches >= 1         # the model searches ran in the worker
+        # each setting reached the controller as one change of all four (atomically)
+        assert wait_until(lambda: len(events) >= 2)
+        assert all(e == set(TUNED) for e in events if e & set(TUNED))
         assert wait_until(lambda: tuple(getattr(ctrl.loop.ctrl, n) for n in TUNED) in {
             d.setting for d in tuner.sent})
         assert all(ctrl.get_parameter(n).value in {d.setting[i] for d in tuner.sent}

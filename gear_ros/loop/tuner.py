@@ -62,6 +62,7 @@ Safety (both methods, every setting before it is applied):
 """
 from dataclasses import dataclass, fields, replace
 import math
+import warnings
 
 from gear_ros.core.params import check_fields, param
 import numpy as np
@@ -723,7 +724,9 @@ def _bo(req, f, starts):
         acquisition_function=Acquisition(xi=0.01, random_state=req.index))
     for z in starts:
         opt.probe(dict(zip(names, z)), lazy=True)
-    opt.maximize(init_points=BO_INIT if req.grid or not starts else 0, n_iter=BO_ITER)
+    with warnings.catch_warnings():          # "Data point ... is not unique" (a probe again)
+        warnings.simplefilter('ignore')
+        opt.maximize(init_points=BO_INIT if req.grid or not starts else 0, n_iter=BO_ITER)
     best = np.array([opt.max['params'][n] for n in names])
     if f(best) >= UNSAFE_COST:           # nothing safe found: keep the first start
         return (starts[0] if starts else best), False

@@ -15,8 +15,10 @@ on first use; the compiled model would hold a thread's GIL), and the samples aft
 that needs a search wait for its result, so the decisions do not depend on how long it takes.
 
 Output: each live decision sets ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T`` on the controller
-through its ``set_parameters`` service (``controller`` parameter: the node name) with an
-asynchronous client: the executor never waits; while a call is in flight the newest decision
+through its ``set_parameters_atomically`` service (all four in one change: with
+``set_parameters`` rclpy applies them one by one, and the controller would run the mixed
+settings in between, which the safety test never checked; ``controller`` parameter: the
+node name) with an asynchronous client: the executor never waits; while a call is in flight the newest decision
 waits for it (earlier ones are dropped, never reordered); a rejected call is logged and the
 tuner is told the setting in force (it follows the controller). ``/diagnostics`` (status
 ``gear_tuner: tuning``, once per wall second): method, apply policy, current cost, best so
@@ -44,7 +46,7 @@ from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -94,7 +96,8 @@ class TunerNode(Node):
         self.tuner = Tuner(snap['tuner'], snap['ctrl'])
         self.host = TunerHost(self.tuner, _WorkerPool())
         self._samples = []
-        self._client = self.create_client(SetParameters, f'/{target}/set_parameters')
+        self._client = self.create_client(SetParametersAtomically,
+                                          f'/{target}/set_parameters_atomically')
         self._in_flight = None
         self._waiting = None                  # the newest decision not sent yet
         self.sent, self.rejected = [], 0
@@ -198,7 +201,7 @@ class TunerNode(Node):
         if not self._client.service_is_ready():
             return
         d, self._waiting = self._waiting, None
-        request = SetParameters.Request()
+        request = SetParametersAtomically.Request()
         request.parameters = [Parameter(n, value=float(v)).to_parameter_msg()
                               for n, v in zip(TUNED, d.setting)]
         self._in_flight = (d, self._client.call_async(request))
@@ -208,13 +211,12 @@ class TunerNode(Node):
         d, _ = self._in_flight
         self._in_flight = None
         result = future.result()
-        ok = result is not None and all(r.successful for r in result.results)
+        ok = result is not None and result.result.successful
         if ok:
             self.sent.append(d)
         else:
             self.rejected += 1
-            reasons = '' if result is None else '; '.join(r.reason for r in result.results
-                                                          if not r.successful)
+            reasons = '' if result is None else result.result.reason
             self.get_logger().warning(f'the controller rejected {d.setting}: {reasons}')
             self.tuner.set_ctrl(with_setting(self.tuner.ctrl, [getattr(
                 self._gate.snapshot['ctrl'], n) for n in TUNED]))

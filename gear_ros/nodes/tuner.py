@@ -19,8 +19,8 @@ through its ``set_parameters_atomically`` service (all four in one change: with
 ``set_parameters`` rclpy applies them one by one, and the controller would run the mixed
 settings in between, which the safety test never checked; ``controller`` parameter: the
 node name) with an asynchronous client: the executor never waits; while a call is in
-flight the newest decision waits for it (earlier ones are dropped, never reordered); a rejected call is logged and the
-tuner is told the setting in force (it follows the controller). ``/diagnostics`` (status
+flight the newest decision waits for it (earlier ones are dropped, never reordered); a
+rejected call is logged and the tuner is told the setting in force (it follows the controller). ``/diagnostics`` (status
 ``gear_tuner: tuning``, once per wall second): method, apply policy, current cost, best so
 far, the setting in force, trials, applied, rollbacks, unsafe steps rejected.
 

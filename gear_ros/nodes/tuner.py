@@ -14,15 +14,15 @@ the tuner and never waits: the model and bo searches run in a worker process (on
 on first use; the compiled model would hold a thread's GIL), and the samples after a window
 that needs a search wait for its result, so the decisions do not depend on how long it takes.
 
-Output: each live decision sets ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T`` on the controller
-through its ``set_parameters_atomically`` service (all four in one change: with
-``set_parameters`` rclpy applies them one by one, and the controller would run the mixed
-settings in between, which the safety test never checked; ``controller`` parameter: the
-node name) with an asynchronous client: the executor never waits; while a call is in
-flight the newest decision waits for it (earlier ones are dropped, never reordered); a
-rejected call is logged and the tuner is told the setting in force (it follows the controller). ``/diagnostics`` (status
-``gear_tuner: tuning``, once per wall second): method, apply policy, current cost, best so
-far, the setting in force, trials, applied, rollbacks, unsafe steps rejected.
+Output: each live decision sets ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T`` on the controller through
+its ``set_parameters_atomically`` service (all four in one change: with ``set_parameters`` rclpy
+applies them one by one, and the controller would run the mixed settings in between, which the
+safety test never checked; ``controller`` parameter: the node name) with an asynchronous client:
+the executor never waits; while a call is in flight the newest decision waits for it (earlier ones
+are dropped, never reordered); a rejected call is logged and the tuner is told the setting in force
+(it follows the controller). ``/diagnostics`` (status ``gear_tuner: tuning``, once per wall
+second): method, apply policy, current cost, best so far, the setting in force, trials, applied,
+rollbacks, unsafe steps rejected.
 
 Parameters: every ``TunerParams`` field (``active``, ``method``, ``apply``, box, rate limits,
 margin, ES gains: all can change at run time, e.g. ``ros2 param set /gear_tuner method es``),

@@ -27,7 +27,7 @@ rollbacks, unsafe steps rejected.
 Parameters: every ``TunerParams`` field (``active``, ``method``, ``apply``, box, rate limits,
 margin, ES gains: all can change at run time, e.g. ``ros2 param set /gear_tuner method es``),
 the plant's model fields (the model method's plant, read from the same params file; the
-operating point comes from the plant's diagnostics) and the controller's tuned fields (the
+operating point: see Inputs) and the controller's tuned fields (the
 starting setting). The work per tick is bounded (the samples since the last tick and a few
 stability checks); services and subscriptions never wait for a search.
 """
@@ -95,6 +95,7 @@ class TunerNode(Node):
         self._known = self._player is not None     # else the diagnostics until an event
         self.tuner = Tuner(snap['tuner'], snap['ctrl'])
         self.host = TunerHost(self.tuner, _WorkerPool())
+        self._fed_plant = self.plant           # the operating point of the newest sample
         self._samples = []
         self._client = self.create_client(SetParametersAtomically,
                                           f'/{target}/set_parameters_atomically')
@@ -182,10 +183,12 @@ class TunerNode(Node):
             if samples:
                 self.host.push([ns * 1e-9 for ns, _ in samples], [x for _, x in samples],
                                self.plant)
+                self._fed_plant = self.plant
         else:
             for ns, x in samples:              # the profile moves the plant every step
                 k = conversions.step_index(ns, dt)
-                self.host.push([ns * 1e-9], [x], self.plant_at(k))
+                self._fed_plant = self.plant_at(k)
+                self.host.push([ns * 1e-9], [x], self._fed_plant)
         for d in self.host.poll():
             setting = ', '.join(f'{n} = {v:.5g}' for n, v in zip(TUNED, d.setting))
             self.get_logger().info(
@@ -234,7 +237,7 @@ class TunerNode(Node):
                   'sent': len(self.sent), 'rejected_by_controller': self.rejected,
                   'searching': self.host.busy, 'samples_waiting': self.host.held,
                   'samples_dropped': self.host.dropped_samples,
-                  **{n: getattr(self.plant, n) for n in OPERATING}}
+                  **{n: getattr(self._fed_plant, n) for n in OPERATING}}
         level = conversions.OK if not self.rejected else conversions.WARN
         message = 'tuning' if state['active'] else 'inactive (measuring only)'
         self._diag_pub.publish(conversions.diagnostics(

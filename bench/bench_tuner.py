@@ -23,41 +23,20 @@ import math
 import os
 import time
 
+from bench_tuner_table import offline_optimum as table_optimum
 from gear_ros.core.params import ControllerParams, PlantParams
 from gear_ros.core.stability import equilibrium_stability
 from gear_ros.loop.profiles import load_profile
 from gear_ros.loop.tune_offline import run_tuning
-from gear_ros.loop.tuner import Model, Safety, TunerParams, with_setting
+from gear_ros.loop.tuner import Model, TunerParams, with_setting
 import numpy as np
-from scipy.optimize import minimize
 
 WITHIN = 1.10
 
 
 def offline_optimum(plant, params, evals=120):
-    """Brute-force 3^4 grid + Nelder-Mead polish of the offline model over the box."""
-    lo, hi = params.box()
-    span = hi - lo
-    model, safety = Model(), Safety(params.min_margin)
-    base = ControllerParams()
-
-    def costs(thetas):
-        out = np.full(len(thetas), np.inf)
-        ok = [i for i, th in enumerate(thetas) if safety.safe(plant, with_setting(base, th))]
-        if ok:
-            amp = model.costs(plant, [with_setting(base, thetas[i]) for i in ok])
-            out[ok] = np.where(np.isfinite(amp), amp, np.inf)
-        return out
-
-    axes = [np.linspace(0.0, 1.0, 3)] * 4
-    grid = np.array(np.meshgrid(*axes, indexing='ij')).reshape(4, -1).T
-    c = costs(lo + grid * span)
-    z0 = grid[int(np.argmin(c))]
-    res = minimize(lambda z: float(costs([lo + np.clip(z, 0, 1) * span])[0]), z0,
-                   method='Nelder-Mead', bounds=[(0, 1)] * 4,
-                   options={'maxfev': evals, 'xatol': 1e-4, 'fatol': 1e-5})
-    best = min(float(res.fun), float(c.min()))
-    return best, lo + np.clip(res.x, 0, 1) * span
+    """3^4 grid + Nelder-Mead from the best 3 distinct grid points (bench_tuner_table's)."""
+    return table_optimum(plant, params, Model(), evals=evals)
 
 
 def converged_after(windows, optimum_of):
@@ -102,6 +81,9 @@ def main():
     ap.add_argument('--json', help='write the results to this file')
     ap.add_argument('--skip-fixed', action='store_true', help='skip the fixed-point table')
     ap.add_argument('--runup-methods', default='model,es', help='methods for the run-up')
+    ap.add_argument('--rate', type=float, help='every rate limit (per forcing period) for the '
+                    'run-up and load step (default: the tuner default 0.02)')
+    ap.add_argument('--skip-load-step', action='store_true')
     args = ap.parse_args()
     params = TunerParams()
     print(f'# bench_tuner (load {"/".join(f"{v:.2f}" for v in os.getloadavg())})')
@@ -145,11 +127,13 @@ def main():
     results['fixed'] = rows
 
     # 3. run-up through resonance
+    rates = {} if args.rate is None else {f'rate_{n}': args.rate for n in
+                                          ('g1', 'g2', 'tau_d_T', 'tau_v_T')}
     profile = load_profile('run_up')
     T0 = PlantParams(sigma=-0.3).forcing_period
     for method in args.runup_methods.split(','):
         t0 = time.perf_counter()
-        p = TunerParams(method=method)
+        p = TunerParams(method=method, **rates)
         t_end = 1100.0 if args.quick else profile.duration
         r = run_tuning(PlantParams(), ControllerParams(), p, profile=profile, t_end=t_end)
         wall = time.perf_counter() - t0
@@ -191,8 +175,8 @@ def main():
 
     # 4. load step: rollback
     profile = load_profile('load_step')
-    for method in ('model', 'es'):
-        r = run_tuning(PlantParams(), ControllerParams(), TunerParams(method=method),
+    for method in () if args.skip_load_step else ('model', 'es'):
+        r = run_tuning(PlantParams(), ControllerParams(), TunerParams(method=method, **rates),
                        profile=profile, t_end=900.0 if args.quick else profile.duration)
         events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]
         before = [w['cost'] for w in r['windows'] if w['t'] < 600.0][-1]

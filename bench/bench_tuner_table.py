@@ -33,7 +33,7 @@ from scipy.optimize import minimize
 
 WITHIN = 1.10
 PERIODS = {'es': 400, 'model': 60, 'bo': 60}
-LAB_PERIODS = {'es': 400, 'model': 80, 'bo': 80}
+LAB_PERIODS = {'es': 400, 'model': 40, 'bo': 40}
 
 
 def offline_optimum(plant, params, model, evals=120, starts=3):

@@ -67,9 +67,13 @@ def test_tuner_node_sets_the_controller_through_its_service(ros_context):
         for d in tuner.sent:
             res = equilibrium_stability(plant_p, with_setting(ctrl_p, d.setting))
             assert res.stable and res.spectrum.abscissa <= -tuner.tuner.params.min_margin
-        assert wait_until(lambda: seen, timeout=10.0)
-        values = {kv.key: kv.value for kv in seen[-1].values}
-        assert values['method'] == 'model' and int(values['trials']) >= 1
+
+        def last():
+            return {kv.key: kv.value for kv in seen[-1].values} if seen else {}
+
+        # the state after the settings went out (an earlier report may still say 0 trials)
+        assert wait_until(lambda: int(last().get('trials', 0)) >= 1, timeout=10.0)
+        assert last()['method'] == 'model'
         # switch to log only at run time: nothing more is sent
         (res,) = tuner.set_parameters([Parameter('apply', value='log')])
         assert res.successful and tuner.tuner.params.apply == 'log'

@@ -61,6 +61,8 @@ Safety (both methods, every setting before it is applied):
 * ``apply='log'`` computes and records every decision but applies nothing.
 """
 from dataclasses import dataclass, fields, replace
+import contextlib
+import io
 import math
 import warnings
 
@@ -724,7 +726,8 @@ def _bo(req, f, starts):
         acquisition_function=Acquisition(xi=0.01, random_state=req.index))
     for z in starts:
         opt.probe(dict(zip(names, z)), lazy=True)
-    with warnings.catch_warnings():          # "Data point ... is not unique" (a probe again)
+    # the library prints "Data point ... is not unique" to stdout for a point probed again
+    with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
         warnings.simplefilter('ignore')
         opt.maximize(init_points=BO_INIT if req.grid or not starts else 0, n_iter=BO_ITER)
     best = np.array([opt.max['params'][n] for n in names])

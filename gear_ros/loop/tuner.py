@@ -60,8 +60,8 @@ Safety (both methods, every setting before it is applied):
   reason to roll back (event ``expected_rise``); a load change it did not predict is;
 * ``apply='log'`` computes and records every decision but applies nothing.
 """
-from dataclasses import dataclass, fields, replace
 import contextlib
+from dataclasses import dataclass, fields, replace
 import io
 import math
 import warnings

@@ -96,6 +96,8 @@ def main():
     ap.add_argument('--chains', default='ideal,lab')
     ap.add_argument('--methods', default='es,model,bo')
     ap.add_argument('--json', help='write the results to this file')
+    ap.add_argument('--lab-periods', type=int, help='periods of the model and bo runs on the '
+                    'lab chains (default 40)')
     args = ap.parse_args()
     plant = PlantParams()
     print(f'# bench_tuner_table (load {"/".join(f"{v:.2f}" for v in os.getloadavg())})')
@@ -111,6 +113,8 @@ def main():
               f'{time.perf_counter() - t0:.0f} s)', flush=True)
         for method in args.methods.split(','):
             periods = (LAB_PERIODS if lab else PERIODS)[method]
+            if lab and method != 'es' and args.lab_periods:
+                periods = args.lab_periods
             params = TunerParams(method=method, model_evals=40 if lab else 60)
             model = ChainModel(*lab) if lab and method != 'es' else None
             chains = (*lab, 0) if lab else None

@@ -2,6 +2,7 @@
 import os
 from pathlib import Path
 import struct
+import subprocess
 import sys
 import time
 
@@ -10,6 +11,20 @@ PACKAGE = 'gear_ros'
 # not put) a `ros2` script: a colcon workspace or a full ROS install has the real one on PATH.
 OUR_ROS2 = [sys.executable, '-c', 'import sys; from gear_ros.ros2cli import main; '
             'sys.exit(main())']
+GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
+
+
+def gear_ros(*args, check=True, timeout=600):
+    """
+    Run ``gear-ros ARGS`` as a user does (this Python, the Agg backend) and return the result.
+
+    With ``check`` (the default) a non-zero exit fails the calling test with its stderr.
+    """
+    proc = subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, 'MPLBACKEND': 'Agg'})
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
 
 
 def gear_ros_prefix():

@@ -1,23 +1,11 @@
 """``gear-ros stability`` as a user runs it: a point, a chart, bad input."""
 import json
-import os
-import subprocess
-import sys
 
 from gear_ros.core import load_scenario, with_updates
 from gear_ros.core import stability as st
 import numpy as np
 import pytest
-
-GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
-
-
-def gear_ros(*args, check=True):
-    proc = subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, 'MPLBACKEND': 'Agg'})
-    if check:
-        assert proc.returncode == 0, proc.stderr
-    return proc
+from support import gear_ros
 
 
 def test_point_json_has_the_roots_and_margins_of_the_setting():

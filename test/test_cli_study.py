@@ -1,24 +1,12 @@
 """The study verbs of ``gear-ros`` as a user runs them: outputs, numbers, errors."""
 import json
-import os
 from pathlib import Path
 import re
-import subprocess
-import sys
 
 from gear_ros.core import load_scenario, multiple_scales, solve, steady_amplitude
 import numpy as np
 import pytest
-
-GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
-
-
-def gear_ros(*args, check=True):
-    proc = subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, 'MPLBACKEND': 'Agg'})
-    if check:
-        assert proc.returncode == 0, proc.stderr
-    return proc
+from support import gear_ros
 
 
 def test_simulate_json_reports_the_steady_amplitude_of_the_run(tmp_path):

@@ -1,17 +1,8 @@
 """``gear-ros tune`` as a user runs it: the JSON summary, the run record, one-line errors."""
 import json
-import os
-import subprocess
-import sys
 
 import pytest
-
-GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
-
-
-def gear_ros(*args):
-    return subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, 'MPLBACKEND': 'Agg'})
+from support import gear_ros
 
 
 def test_tune_writes_the_record_and_lowers_the_cost(tmp_path):
@@ -19,7 +10,6 @@ def test_tune_writes_the_record_and_lowers_the_cost(tmp_path):
     proc = gear_ros('tune', '--periods', 14, '--json', '--out', out,
                     '--tuner', 'window_periods=2', '--tuner', 'settle_periods=1',
                     '--tuner', 'model_evals=10', '--tuner', 'rate_g2=0.05')
-    assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary['method'] == 'model' and summary['status'] == 'running'
     assert summary['final_cost'] < 0.7 * summary['first_cost']
@@ -38,7 +28,7 @@ def test_tune_writes_the_record_and_lowers_the_cost(tmp_path):
     (['--profile', 'nope'], "unknown profile 'nope'"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
-    proc = gear_ros('tune', *args)
+    proc = gear_ros('tune', *args, check=False)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr

@@ -168,7 +168,8 @@ def _realtime_run(domain_id, rate, periods):
     with RosClient(domain_id) as client:
         inbox = client.subscribe(topics.STATE)
         with Bringup('baseline', mode='realtime', rate_hz=rate, params={'dt': DT},
-                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id) as loop:
+                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id,
+                     stop_with_parent=True) as loop:
             assert wait_until(lambda: max(by_step(inbox), default=-1) >= n), loop.alive()
             got = _diag_values(client, predicate=lambda s: int(
                 {kv.key: kv.value for kv in s.values}['step']) > n)
@@ -214,7 +215,8 @@ def _stall_run(domain_id, rate, stall):
     with RosClient(domain_id) as client:
         inbox = client.subscribe(topics.STATE)
         with Bringup('baseline', mode='realtime', rate_hz=rate, params={'dt': DT},
-                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id) as loop:
+                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id,
+                     stop_with_parent=True) as loop:
             got = _diag_values(client, timeout=60.0,
                                predicate=lambda s: int(values(s)['step']) > rate)
             assert got is not None, loop.alive()
@@ -369,7 +371,7 @@ def test_divergence_is_detected_reported_and_never_published(ros_context, domain
 def test_killed_controller_falls_back_to_zero_force_and_resumes(domain_id):
     rate, timeout = 250.0, 0.3
     with Bringup('baseline', mode='realtime', rate_hz=rate, domain_id=domain_id,
-                 plant_params={'command_timeout': timeout}) as loop, \
+                 plant_params={'command_timeout': timeout}, stop_with_parent=True) as loop, \
             RosClient(domain_id) as client:
         client.subscribe(topics.STATE)
         got = _diag_values(client, timeout=60.0, predicate=lambda s: s.level == conversions.OK

@@ -1,26 +1,16 @@
 """``gear-ros chains`` as a user runs it: figures, JSON consistent with the library, errors."""
 import json
-import os
-import subprocess
-import sys
 
 from gear_ros.core import load_scenario
 from gear_ros.loop.offline import mean_ci, monte_carlo
 from gear_ros.loop.presets import preset
 import numpy as np
-
-GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
-
-
-def _run(*args):
-    return subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=900, env={**os.environ, 'MPLBACKEND': 'Agg'})
+from support import gear_ros
 
 
 def test_chains_writes_figures_and_json_matching_monte_carlo(tmp_path):
-    proc = _run('chains', '--out', tmp_path, '--seeds', 2, '--periods', 25, '--mc-seeds', 3,
-                '--mc-periods', 25, '--steady-periods', 5)
-    assert proc.returncode == 0, proc.stderr
+    proc = gear_ros('chains', '--out', tmp_path, '--seeds', 2, '--periods', 25, '--mc-seeds', 3,
+                    '--mc-periods', 25, '--steady-periods', 5, timeout=900)
     for stem in ('reduction_vs_noise', 'reduction_vs_bandwidth', 'best_tau_d_vs_delay',
                  'monte_carlo'):
         assert (tmp_path / f'{stem}.png').stat().st_size > 10_000
@@ -35,8 +25,9 @@ def test_chains_writes_figures_and_json_matching_monte_carlo(tmp_path):
 
 
 def test_chains_bad_input_is_one_line_exit_2(tmp_path):
-    proc = _run('chains', '--out', tmp_path, '--periods', 5, '--steady-periods', 20)
+    proc = gear_ros('chains', '--out', tmp_path, '--periods', 5, '--steady-periods', 20,
+                    check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip().count('\n') == 0 and 'steady-periods' in proc.stderr
-    proc = _run('chains', '--out', tmp_path, '--set', 'g9=1')
+    proc = gear_ros('chains', '--out', tmp_path, '--set', 'g9=1', check=False)
     assert proc.returncode == 2 and 'unknown parameter' in proc.stderr

@@ -24,48 +24,29 @@ def run_verb(args):
     return args._verb_main(args)
 
 
-def non_negative_float(text):
-    """Argparse type: a float >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value >= 0.0:
-        raise argparse.ArgumentTypeError(f"invalid non-negative float value: '{text}'")
-    return value
+def _argument_type(convert, accept, message):
+    """
+    Return an argparse type: ``convert(text)``, accepted when ``accept(value)`` holds.
+
+    ``message`` (formatted with ``text``) is ros2cli's wording for the verb's option.
+    """
+    def parse(text):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = None
+        if value is None or not accept(value):
+            raise argparse.ArgumentTypeError(message.format(text=text))
+        return value
+    return parse
 
 
-def positive_float(text):
-    """Argparse type: a float > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = 0.0
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"invalid positive float value: '{text}'")
-    return value
-
-
-def non_negative_int(text):
-    """Argparse type: an int >= 0 (ros2topic's unsigned_int)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError('value must be non-negative integer')
-    return value
-
-
-def positive_int(text):
-    """Argparse type: an int > 0 (ros2topic hz's positive_int)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError('value must be a positive integer')
-    return value
+non_negative_float = _argument_type(
+    float, lambda v: v >= 0.0, "invalid non-negative float value: '{text}'")
+positive_float = _argument_type(float, lambda v: v > 0.0, "invalid positive float value: '{text}'")
+# ros2topic's unsigned_int and hz's positive_int.
+non_negative_int = _argument_type(int, lambda v: v >= 0, 'value must be non-negative integer')
+positive_int = _argument_type(int, lambda v: v > 0, 'value must be a positive integer')
 
 
 def add_node_arguments(parser, timeout=False):

@@ -1,6 +1,7 @@
 """``gear-ros claims``: every claim of the study checked, as a Markdown report."""
 import math
 from pathlib import Path
+import sys
 import time
 
 from gear_ros.cli import UsageError
@@ -18,6 +19,15 @@ def add_arguments(parser):
     parser.add_argument('--json', action='store_true',
                         help='print every claim and case as one JSON object (the numbers the '
                              'report and README figures are generated from)')
+    parser.add_argument('--loop-seeds', type=int, default=None,
+                        help='seeds per random loop in "does the control survive a realistic '
+                             'loop?" (default: 8; 0 leaves the section out)')
+    parser.add_argument('--readme', type=Path,
+                        help='rewrite the generated blocks of this README (between '
+                             '<!-- claims:begin NAME --> and <!-- claims:end NAME -->)')
+    parser.add_argument('--from-json', type=Path, dest='from_json',
+                        help='with --readme: take the numbers from this stored --json output '
+                             'instead of computing them')
 
 
 def _fmt(value):
@@ -41,14 +51,17 @@ def _table(header, rows):
 def render(claims, cases, seconds):
     """Return the Markdown report."""
     from gear_ros.core import study_check
+    conventions = next(p for p in study_check.__doc__.split('\n\n')
+                       if p.strip().startswith('Conventions'))
     out = ["# gear_ros: the study's claims, checked", '',
            "Each claim of `MODEL.md` is tested against the study's own multiple-scales formula "
-           '(as written), against our harmonic balance about the static equilibrium, and against '
-           'the numerical solution of the full delay equation (RK4, dt = 0.01, continuous '
-           'delayed terms; up and down continuation sweeps over sigma in -0.3..0.3, '
+           '(as written), against our harmonic balance about the feedback-shifted equilibrium, '
+           'and against the numerical solution of the full delay equation (RK4, dt = 0.01, '
+           'continuous delayed terms; up and down continuation sweeps over sigma in -0.3..0.3, '
            f'{study_check.SIGMA.size} points, steady state detected per point). Where the study '
-           'and the mathematics disagree, the numbers below follow the mathematics.', '',
-           '_' + ' '.join(study_check.__doc__.split('\n\n')[1].split()) + '_', '',
+           'and the mathematics disagree, the numbers below follow the mathematics. Every '
+           'verdict and sentence is composed from the numbers.', '',
+           '_' + ' '.join(conventions.split()) + '_', '',
            '| claim | verdict |', '|---|---|']
     out += [f'| {c.number}: {c.text} | **{c.verdict}** |' for c in claims]
     for c in claims:
@@ -98,15 +111,52 @@ def _plain(value):
 
 def as_json(claims, cases, seconds):
     """Return the claims and per-case numbers as a JSON-ready dict."""
+    from gear_ros.core import peaks, study_check
     return _plain({
         'claims': [{'number': c.number, 'text': c.text, 'verdict': c.verdict,
                     'analytic': c.analytic, 'numeric': c.numeric, 'header': list(c.header),
-                    'table': [list(r) for r in c.table]} for c in claims],
+                    'table': [list(r) for r in c.table], 'numbers': c.numbers}
+                   for c in claims],
         'cases': [{'label': label, 'peak': {k: list(v) for k, v in c.peak.items()},
                    'jump_width': c.jump_width, 'N': c.N, 'bounded': c.bounded,
-                   'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()}}
+                   'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()},
+                   'refine': ({'method': c.refined.method, 'evaluations': c.refined.evaluations,
+                               'bracket': c.refined.bracket} if c.refined else None)}
                   for label, c in cases.items()],
+        'settings': {'sigma': [float(study_check.SIGMA[0]), float(study_check.SIGMA[-1]),
+                               int(study_check.SIGMA.size)], 'xatol': peaks.XATOL,
+                     **study_check.SWEEP_SETTINGS},
         'seconds': seconds})
+
+
+def write_readme(path, data):
+    """Rewrite the generated blocks of the README at ``path`` from claims JSON ``data``."""
+    from gear_ros.cli import readme_blocks
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise UsageError(f'cannot read {path}: {exc.strerror}') from None
+    try:
+        new = readme_blocks.rewrite(text, readme_blocks.blocks(data))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f'{path}: {exc}') from None
+    if new != text:
+        path.write_text(new)
+    return new != text
+
+
+def _load_json(path):
+    import json
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise UsageError(f'cannot read {path}: {exc.strerror}') from None
+    except ValueError as exc:
+        raise UsageError(f'{path} is not JSON: {exc}') from None
+    if not (isinstance(data, dict) and isinstance(data.get('claims'), list)
+            and isinstance(data.get('cases'), list)):
+        raise UsageError(f'{path} is not a `gear-ros claims --json` output')
+    return data
 
 
 def run(args):
@@ -116,12 +166,32 @@ def run(args):
         raise UsageError(f'directory {args.out.parent} does not exist')
     if args.workers is not None and args.workers < 1:
         raise UsageError(f'--workers must be at least 1, got {args.workers}')
+    seeds = 8 if args.loop_seeds is None else args.loop_seeds
+    if seeds != 0 and not 2 <= seeds <= 1000:
+        raise UsageError(f'--loop-seeds must be 0 or 2 to 1000, got {seeds}')
+    if args.from_json is not None:
+        if args.readme is None or args.json or args.out is not None:
+            raise UsageError('--from-json goes with --readme only (it renders stored numbers)')
+        data = _load_json(args.from_json)
+        changed = write_readme(args.readme, data)
+        print(f'{args.readme}: {"rewritten" if changed else "already up to date"}')
+        return 0
+    if args.readme is not None and not args.readme.is_file():
+        raise UsageError(f'--readme {args.readme}: no such file')
     start = time.perf_counter()
     claims, cases = check_claims(progress=progress, workers=args.workers)
+    if seeds:
+        from gear_ros.loop import survival
+        claims.append(survival.compose(survival.measure(seeds=seeds)))
     seconds = time.perf_counter() - start
+    data = as_json(claims, cases, seconds) if (args.json or args.readme) else None
+    if args.readme is not None:
+        changed = write_readme(args.readme, data)
+        print(f'{args.readme}: {"rewritten" if changed else "already up to date"}',
+              file=sys.stderr)
     if args.json:
         import json
-        text = json.dumps(as_json(claims, cases, seconds))
+        text = json.dumps(data)
         if args.out is None:
             print(text)
         else:

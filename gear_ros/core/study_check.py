@@ -1,14 +1,18 @@
 """
 Check the study's claims (MODEL.md) against its formula, harmonic balance and simulation.
 
-Pure computation: the CLI renders the report.
+Pure computation: the CLI renders the report. Every claim is measured first (a plain dict of
+numbers, ``Claim.numbers``) and then composed from those numbers alone (``compose(number,
+numbers)``): the verdict and every sentence of its text follow the numbers, so a rerun with other
+numbers gives other words.
 
 Conventions, stated once: the peak is the largest steady amplitude over the detuning range
-(numerically: the larger of the up and down continuation sweeps, refined by a parabola through
-the three points around the maximum); "reduction" of a gain is measured against the same
-configuration with that gain set to zero, other parameters at the study's baseline; the
-multi-valued (jump) region is the detuning span with three positive roots (analytic) or where
-the up and down sweeps differ by more than 1 % of the peak (numeric).
+(numerically: the up and down continuation sweeps bracket it, then a golden-section search on
+sigma with re-simulation, each point continued from the nearest computed state before it in the
+sweep direction, to 1e-4 in sigma; ``gear_ros.core.peaks``); "reduction" of a gain is measured
+against the same configuration with that gain set to zero, other parameters at the study's
+baseline; the multi-valued (jump) region is the detuning span with three positive roots
+(analytic) or where the up and down sweeps differ by more than 1 % of the peak (numeric).
 """
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -16,9 +20,9 @@ import math
 import os
 
 from gear_ros.core import multiple_scales as ms
+from gear_ros.core import peaks
 from gear_ros.core.params import ControllerParams, NO_CONTROL, PlantParams, with_updates
 from gear_ros.core.scenarios import load_scenario, SCENARIOS
-from gear_ros.core.sweep import frequency_sweep
 import numpy as np
 
 SIGMA = np.linspace(-0.3, 0.3, 41)
@@ -39,6 +43,7 @@ class Case:
     error: dict = field(default_factory=dict)       # variant -> (max abs, peak rel.)
     sweeps: tuple = None
     bounded: bool = True
+    refined: object = None                          # peaks.Peak of the numeric peak
 
 
 @dataclass
@@ -52,18 +57,7 @@ class Claim:
     numeric: str
     table: list = field(default_factory=list)       # rows of (label, values...)
     header: tuple = ()
-
-
-def _refine_peak(sigma, a):
-    i = int(np.nanargmax(a))
-    if 0 < i < a.size - 1 and np.all(np.isfinite(a[i - 1:i + 2])):
-        y0, y1, y2 = a[i - 1:i + 2]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            d = 0.5 * (y0 - y2) / den
-            h = sigma[1] - sigma[0]
-            return sigma[i] + d * h, y1 - 0.25 * (y0 - y2) * d
-    return sigma[i], a[i]
+    numbers: dict = field(default_factory=dict)     # what the verdict and text are made from
 
 
 def _jump_width_analytic(plant, ctrl, variant):
@@ -73,19 +67,20 @@ def _jump_width_analytic(plant, ctrl, variant):
 
 
 def evaluate(label, plant, ctrl, control='continuous'):
-    """Peak, jump width and formula errors of one case, analytic and numeric."""
+    """Peak (refined), jump width and formula errors of one case, analytic and numeric."""
     case = Case(label, plant, ctrl)
     for variant in ms.VARIANTS:
         case.peak[variant] = ms.peak(plant, ctrl, variant)
         case.jump_width[variant] = _jump_width_analytic(plant, ctrl, variant)
     case.N = float(ms.coefficients(plant, ctrl, 0.0, 'study')[1][0])
-    up = frequency_sweep(plant, ctrl, SIGMA, 'up', control, **SWEEP_SETTINGS)
-    down = frequency_sweep(plant, ctrl, SIGMA, 'down', control, **SWEEP_SETTINGS)
+    up, down, refined = peaks.sweep_peak(plant, ctrl, SIGMA, control, **SWEEP_SETTINGS)
     case.sweeps = (up, down)
+    case.refined = refined
     both = np.fmax(up.amplitude, down.amplitude)
     case.bounded = bool(np.all(np.isfinite(both)))
-    case.peak['numeric'] = _refine_peak(SIGMA, both) if np.any(np.isfinite(both)) else (
-        math.nan, math.nan)
+    case.peak['numeric'] = (refined.sigma, refined.amplitude)
+    case.peak['parabola'] = (peaks.parabola_peak(SIGMA, both) if np.any(np.isfinite(both))
+                             else (math.nan, math.nan))
     a_peak = case.peak['numeric'][1]
     differ = np.abs(up.amplitude - down.amplitude) > 0.01 * a_peak
     case.jump_width['numeric'] = float(differ.sum() * (SIGMA[1] - SIGMA[0]))
@@ -127,43 +122,92 @@ def evaluate_many(jobs, progress=_no_progress, workers=None):
     return {c.label: c for c in done}
 
 
-def check_claims(progress=_no_progress, workers=None):
-    """Evaluate every claim of MODEL.md; return ``(claims, cases)``."""
+KF = (0.1, 0.2, 0.3)
+KF_CLAIMED = (1.25, 1.20, 1.15)
+KF_VALUE_TOL = 0.05                 # |peak - table value| that counts as reproducing a value
+TAU_GRID = (0.05, 1 / 9, 0.2, 0.25, 0.3, 1 / 3, 0.4, 0.5, 0.6, 0.75, 0.9)
+# Readings of the study where it is ambiguous (MODEL.md): the damping (eta = 2 xi, the usual
+# convention, or eta = xi), whether the kf table is with or without the baseline control, and
+# which tau_v the automotive preset (which leaves it unset) uses.
+ETA_READINGS = {'eta = 2 xi = 0.16': 0.16, 'eta = xi = 0.08': 0.08}
+AUTOMOTIVE_TAU_V = {'T/9 (baseline)': 1 / 9, 'T/4 (= tau_d)': 0.25, 'T/2 (study optimum)': 0.5}
+AUTOMOTIVE_RANGE = (30.0, 40.0)     # "up to 40 %": holds for a reduction in (30, 40]
+
+
+def _kf_label(control, kf, eta_name):
+    return f'{control}, kf={kf}' + ('' if eta_name == 'eta = 2 xi = 0.16' else f', {eta_name}')
+
+
+def _auto_label(tau_v_name, eta_name):
+    return f'automotive, tau_v={tau_v_name.split()[0]}' + (
+        '' if eta_name == 'eta = 2 xi = 0.16' else f', {eta_name}')
+
+
+def claim_jobs():
+    """Return every ``(label, plant, ctrl)`` the claims need."""
     base_plant, base_ctrl = load_scenario('baseline')
+    auto_ctrl = load_scenario('automotive')[1]
     jobs = []
     for f in (0.1, 0.2, 0.3):
         jobs.append((f'no control, f={f}', with_updates(base_plant, f=f), NO_CONTROL))
-    for kf in (0.1, 0.2, 0.3):
-        jobs.append((f'no control, kf={kf}', with_updates(base_plant, kf=kf), NO_CONTROL))
+    for eta_name, eta in ETA_READINGS.items():
+        plant = with_updates(base_plant, eta=eta)
+        for kf in KF:
+            jobs.append((_kf_label('no control', kf, eta_name), with_updates(plant, kf=kf),
+                         NO_CONTROL))
+            jobs.append((_kf_label('baseline control', kf, eta_name),
+                         with_updates(plant, kf=kf), base_ctrl))
+        for tv_name, tv in AUTOMOTIVE_TAU_V.items():
+            jobs.append((_auto_label(tv_name, eta_name), plant,
+                         with_updates(auto_ctrl, tau_v_T=tv)))
     for g1 in (-0.2, -0.1, 0.0, 0.1, 0.2, 0.3):
         jobs.append((f'g1={g1}', base_plant, with_updates(base_ctrl, g1=g1)))
     for g2 in (-0.2, -0.15, -0.1, 0.0, 0.1):
         jobs.append((f'g2={g2}', base_plant, with_updates(base_ctrl, g2=g2)))
-    tau_grid = (0.05, 1 / 9, 0.2, 0.25, 0.3, 1 / 3, 0.4, 0.5, 0.6, 0.75, 0.9)
-    for tau in tau_grid:
+    for tau in TAU_GRID:
         jobs.append((f'tau_d={tau:.3f}T', base_plant, with_updates(base_ctrl, tau_d_T=tau)))
     for g2 in (0.1, -0.1):
-        for tau in tau_grid:
+        for tau in TAU_GRID:
             jobs.append((f'g2={g2}, tau_v={tau:.3f}T', base_plant,
                          with_updates(base_ctrl, g2=g2, tau_v_T=tau)))
     for name in SCENARIOS:
         jobs.append((f'scenario {name}',) + load_scenario(name))
-    cases = evaluate_many(jobs, progress, workers)
+    return jobs
 
-    claims = [_claim1(cases), _claim2(cases), _claim3(cases), _claim4(cases, tau_grid),
-              _claim5(), _claim6(cases), _claim_tau_v(), _claim_optimal(cases),
-              _claim_design(cases)]
+
+def check_claims(progress=_no_progress, workers=None):
+    """Evaluate every claim of MODEL.md; return ``(claims, cases)``."""
+    cases = evaluate_many(claim_jobs(), progress, workers)
+    measured = [('1', _measure1(cases)), ('2', _measure2(cases)), ('3', _measure3(cases)),
+                ('4', _measure4(cases)), ('5', _measure5()), ('6', _measure6(cases))]
+    claims = [compose(n, m) for n, m in measured]
+    claims += [_claim_tau_v(), _claim_optimal(cases), _claim_design(cases)]
     return claims, cases
 
 
-def _rows(cases, labels):
-    rows = []
-    for lab in labels:
-        c = cases[lab]
-        rows.append((lab, c.peak['study'][1], c.peak['harmonic_balance'][1], c.peak['numeric'][1],
-                     c.peak['study'][0], c.peak['numeric'][0], c.jump_width['study'],
-                     c.jump_width['numeric']))
-    return rows
+def compose(number, numbers):
+    """Return the :class:`Claim` ``number`` ('1' .. '6') composed from its measured numbers."""
+    composers = {'1': _compose1, '2': _compose2, '3': _compose3, '4': _compose4, '5': _compose5,
+                 '6': _compose6}
+    if number not in composers:
+        raise ValueError(f'no composer for claim {number!r} (known: {", ".join(composers)})')
+    claim = composers[number](numbers)
+    claim.numbers = numbers
+    return claim
+
+
+def _peaks(c):
+    """Return the numbers of one case that the claims use."""
+    return {'study': c.peak['study'][1], 'harmonic_balance': c.peak['harmonic_balance'][1],
+            'numeric': c.peak['numeric'][1], 'parabola': c.peak['parabola'][1],
+            'sigma_study': c.peak['study'][0], 'sigma_numeric': c.peak['numeric'][0],
+            'jump_study': c.jump_width['study'], 'jump_numeric': c.jump_width['numeric'],
+            'N': c.N, 'bounded': c.bounded}
+
+
+def _row(label, p):
+    return (label, p['study'], p['harmonic_balance'], p['numeric'], p['sigma_study'],
+            p['sigma_numeric'], p['jump_study'], p['jump_numeric'])
 
 
 PEAK_HEADER = ('case', 'peak (study)', 'peak (harm. bal.)', 'peak (numeric)',
@@ -175,6 +219,10 @@ def _increasing(values):
     return all(b > a for a, b in zip(values, values[1:]))
 
 
+def _decreasing(values):
+    return all(b < a for a, b in zip(values, values[1:]))
+
+
 def _verdict(analytic_ok, numeric_ok):
     if analytic_ok and numeric_ok:
         return 'holds'
@@ -183,193 +231,425 @@ def _verdict(analytic_ok, numeric_ok):
     return 'does not hold'
 
 
-def _claim1(cases):
-    labels = [f'no control, f={f}' for f in (0.1, 0.2, 0.3)]
-    rows = _rows(cases, labels)
-    peaks_a = [r[1] for r in rows]
-    peaks_n = [r[3] for r in rows]
-    width_a = [r[6] for r in rows]
-    width_n = [r[7] for r in rows]
-    rises = _increasing(peaks_a) and _increasing(peaks_n)
-    wider = width_a[-1] > width_a[0] and width_n[-1] > width_n[0]
+def _share(flags):
+    """Return 'holds' if all flags hold, 'does not hold' if none, else 'partly holds'."""
+    flags = list(flags)
+    return 'holds' if all(flags) else ('does not hold' if not any(flags) else 'partly holds')
+
+
+def _list(values, fmt='.3f'):
+    return ', '.join(f'{v:{fmt}}' for v in values)
+
+
+# ---- claim 1: larger f ------------------------------------------------------------------------
+
+def _measure1(cases):
+    return {'f': [0.1, 0.2, 0.3], 'd2': cases['no control, f=0.1'].plant.d2,
+            'cases': [_peaks(cases[f'no control, f={f}']) for f in (0.1, 0.2, 0.3)]}
+
+
+def _compose1(n):
+    ps = n['cases']
+    peaks_a = [p['study'] for p in ps]
+    peaks_n = [p['numeric'] for p in ps]
+    width_a = [p['jump_study'] for p in ps]
+    width_n = [p['jump_numeric'] for p in ps]
+    rises_a, rises_n = _increasing(peaks_a), _increasing(peaks_n)
+    wider_a = width_a[-1] > width_a[0]
+    wider_n = width_n[-1] > width_n[0]
+    rises, wider = rises_a and rises_n, wider_a and wider_n
     verdict = 'holds' if rises and wider else ('partly holds' if rises or wider
                                                else 'does not hold')
+    fs = ', '.join(f'{f:g}' for f in n['f'])
+    if any(width_a):
+        region_a = ("the study's formula has three roots (an unstable branch) over a "
+                    f'detuning span of {_list(width_a, ".4f")} for f = {fs}: it '
+                    + ('widens' if wider_a else 'does not widen') + ' with f')
+    else:
+        region_a = (f"the study's formula has one root everywhere for f = {fs}: with d2 = "
+                    f'{n["d2"]:.4g} the curve bends too little for an unstable branch, so there '
+                    'is no unstable region to widen')
+    if any(width_n):
+        region_n = (f'up and down sweeps differ (hysteresis) over {_list(width_n)}: the span '
+                    + ('widens' if wider_n else 'does not widen') + ' with f')
+    else:
+        region_n = 'up and down sweeps agree everywhere (no hysteresis, no jump)'
     return Claim(
         '1', 'Larger dynamic load f raises the resonance peak and widens the unstable region '
              '(no control).',
         verdict,
-        f'peak rises with f ({", ".join(f"{p:.3f}" for p in peaks_a)}); the study\'s formula '
-        f'has three roots (an unstable branch) over a detuning span of '
-        f'{", ".join(f"{w:.4f}" for w in width_a)} for f = 0.1, 0.2, 0.3'
-        + ('' if any(width_a) else ': with d2 = 0.01604 the curve bends too little for an '
-           'unstable branch, so there is no unstable region to widen') + '.',
-        f'peak rises with f ({", ".join(f"{p:.3f}" for p in peaks_n)}); up and down sweeps '
-        f'differ (hysteresis) over {", ".join(f"{w:.3f}" for w in width_n)}.',
-        rows, PEAK_HEADER)
+        f'peak {"rises" if rises_a else "does not rise"} with f ({_list(peaks_a)}); '
+        f'{region_a}.',
+        f'peak {"rises" if rises_n else "does not rise"} with f ({_list(peaks_n)}); '
+        f'{region_n}.',
+        [_row(f'no control, f={f:g}', p) for f, p in zip(n['f'], ps)], PEAK_HEADER)
 
 
-def _claim2(cases):
-    labels = [f'no control, kf={kf}' for kf in (0.1, 0.2, 0.3)]
-    rows = _rows(cases, labels)
-    claimed = (1.25, 1.20, 1.15)
-    lower_a = rows[2][1] < rows[0][1]
-    lower_n = rows[2][3] < rows[0][3]
-    text_a = ', '.join(f'kf={kf}: {r[1]:.3f} (claimed {c})' for kf, r, c in
-                       zip((0.1, 0.2, 0.3), rows, claimed))
-    text_n = ', '.join(f'kf={kf}: {r[3]:.3f}' for kf, r in zip((0.1, 0.2, 0.3), rows))
+# ---- claim 2: kf, under every reading ---------------------------------------------------------
+
+def _measure2(cases):
+    readings = {}
+    for control in ('no control', 'baseline control'):
+        for eta_name in ETA_READINGS:
+            readings[f'{control}, {eta_name}'] = [
+                _peaks(cases[_kf_label(control, kf, eta_name)]) for kf in KF]
+    return {'kf': list(KF), 'claimed': list(KF_CLAIMED), 'tol': KF_VALUE_TOL,
+            'main': f'no control, {next(iter(ETA_READINGS))}', 'readings': readings}
+
+
+METHODS = {'study': "study's formula", 'harmonic_balance': 'harmonic balance',
+           'numeric': 'simulation'}
+
+
+def _judge_kf(ps, method, claimed, tol):
+    """Judge one reading and one amplitude: trend, values, narrowing, verdict."""
+    a = [p[method] for p in ps]
+    finite = all(math.isfinite(v) for v in a)
+    trend = finite and _decreasing(a)
+    dev = max(abs(v - c) for v, c in zip(a, claimed)) if finite else math.inf
+    values = dev <= tol
+    jump = 'jump_numeric' if method == 'numeric' else 'jump_study'
+    widths = [p[jump] for p in ps] if method != 'harmonic_balance' else None
+    narrows = bool(widths) and widths[-1] > widths[0]
+    parts = [trend, values, narrows]
+    verdict = 'holds' if all(parts) else ('partly holds' if trend else 'does not hold')
+    return {'peaks': a, 'trend': trend, 'max_dev': dev, 'values': values, 'widths': widths,
+            'narrows': narrows, 'verdict': verdict}
+
+
+def _compose2(n):
+    kf, claimed, tol = n['kf'], n['claimed'], n['tol']
+    table, judged = [], {}
+    for reading, ps in n['readings'].items():
+        for method, mname in METHODS.items():
+            j = _judge_kf(ps, method, claimed, tol)
+            judged[(reading, method)] = j
+            table.append((reading, mname, *j['peaks'], j['max_dev'], j['trend'], j['values'],
+                          j['narrows'] if j['widths'] is not None else math.nan, j['verdict']))
+    main = n['main']
+    ja, jn = judged[(main, 'study')], judged[(main, 'numeric')]
+    verdict = ('holds' if ja['verdict'] == jn['verdict'] == 'holds' else
+               'partly holds' if ja['trend'] or jn['trend'] else 'does not hold')
+
+    def sentence(j, name):
+        trend = 'falls' if j['trend'] else 'does not fall monotonically'
+        vals = ', '.join(f'kf={k:g}: {v:.3f} (claimed {c:g})'
+                         for k, v, c in zip(kf, j['peaks'], claimed))
+        values = (f'the values match the table to {j["max_dev"]:.3f}' if j['values'] else
+                  f'the values miss the table by up to {j["max_dev"]:.3f} (more than {tol:g})')
+        if j['widths'] is None:
+            region = ''
+        elif not any(j['widths']):
+            region = '; no multi-valued region at any kf, so no stable region to narrow'
+        else:
+            region = (f'; the multi-valued region ({_list(j["widths"], ".4f")}) '
+                      + ('widens, so the stable region narrows' if j['narrows'] else
+                         'does not widen, so the stable region does not narrow'))
+        return f'{name}: the peak {trend} with kf ({vals}); {values}{region}'
+
+    drop = {m: (1.0 - judged[(main, m)]['peaks'][-1] / judged[(main, m)]['peaks'][0]) * 100.0
+            for m in ('study', 'numeric')}
+    faster = drop['numeric'] > drop['study']
+    numeric = sentence(jn, 'Simulation') + (
+        f'. From kf = {kf[0]:g} to {kf[-1]:g} the simulated peak falls {drop["numeric"]:.1f} %, '
+        f"the formula's {drop['study']:.1f} %"
+        + (': faster than the formula says (the mesh-stiffness modulation acting on the static '
+           'deflection forces with kf*g(xe), not kf*f0*w0^2)' if faster else '') + '.')
+    counts = {}
+    for (reading, method), j in judged.items():
+        counts[j['verdict']] = counts.get(j['verdict'], 0) + 1
+    closest = min(judged.items(), key=lambda kv: kv[1]['max_dev'])
+    readings = (f' Under every reading ({len(n["readings"])} readings x {len(METHODS)} '
+                'amplitudes, table below): '
+                + ', '.join(f'{c} {v}' for v, c in sorted(counts.items()))
+                + f"; closest to the table's values: {closest[0][0]}, "
+                f'{METHODS[closest[0][1]]} (off by up to {closest[1]["max_dev"]:.3f}).')
     return Claim(
         '2', 'Peak amplitude vs kf: 0.1 -> 1.25, 0.2 -> 1.20, 0.3 -> 1.15; larger kf slightly '
              'lowers the amplitude but narrows the stable region.',
-        'partly holds' if (lower_a and lower_n) else 'does not hold',
-        f"the trend holds but not the values: {text_a}. The formula's jump region is "
-        f'{", ".join(f"{r[6]:.4f}" for r in rows)} (no narrowing of the stable region: a '
-        'smaller forcing term makes the curve less bent).',
-        f'{text_n}; hysteresis span {", ".join(f"{r[7]:.3f}" for r in rows)}. The amplitude '
-        'falls faster with kf than the formula says: the mesh-stiffness modulation acting on '
-        'the static deflection forces with kf*f0, not kf*f0*w0^2.',
-        rows, PEAK_HEADER)
+        verdict, f'Reading: {main}. ' + sentence(ja, "The study's formula") + '.',
+        numeric + readings, table,
+        ('reading', 'amplitude', *(f'peak kf={k:g}' for k in kf), 'max |peak - table|',
+         'falls with kf', 'values match', 'region narrows', 'verdict'))
 
 
-def _claim3(cases):
-    labels = [f'g1={g}' for g in (-0.2, -0.1, 0.0, 0.1, 0.2, 0.3)]
-    rows = _rows(cases, labels)
-    i0 = 2
-    pos = rows[3:]
-    neg = rows[:2]
-    ok_a = (all(r[1] < rows[i0][1] for r in pos) and all(r[4] < rows[i0][4] for r in pos)
-            and all(r[1] > rows[i0][1] for r in neg))
-    ok_n = (all(r[3] < rows[i0][3] for r in pos) and all(r[5] < rows[i0][5] for r in pos)
-            and all(r[3] > rows[i0][3] for r in neg))
+# ---- claim 3: g1 ------------------------------------------------------------------------------
+
+G1 = (-0.2, -0.1, 0.0, 0.1, 0.2, 0.3)
+
+
+def _measure3(cases):
+    return {'g1': list(G1), 'cases': [_peaks(cases[f'g1={g}']) for g in G1]}
+
+
+def _compose3(n):
+    g1, ps = n['g1'], n['cases']
+    i0 = g1.index(0.0)
+    ref = ps[i0]
+    pos = [p for g, p in zip(g1, ps) if g > 0]
+    neg = [p for g, p in zip(g1, ps) if g < 0]
+    parts = {}
+    for method, sig in (('study', 'sigma_study'), ('numeric', 'sigma_numeric')):
+        parts[method] = (all(p[method] < ref[method] for p in pos),
+                         all(p[sig] < ref[sig] for p in pos),
+                         all(p[method] > ref[method] for p in neg))
+    ok_a, ok_n = all(parts['study']), all(parts['numeric'])
+
+    def text(method, sig):
+        lower, left, raises = parts[method]
+        return ('positive g1 ' + ('lowers' if lower else 'does not always lower') + ' the peak '
+                'and ' + ('shifts' if left else 'does not always shift') + ' it to lower '
+                'frequency; negative g1 ' + ('raises' if raises else 'does not always raise')
+                + ' it: peak ' + ', '.join(
+                    f'g1={g}: {p[method]:.3f} at sigma {p[sig]:+.4f}' if math.isfinite(p[method])
+                    else f'g1={g}: unbounded (N <= 0)' for g, p in zip(g1, ps)) + '.')
     return Claim(
         '3', 'Positive g1 lowers the amplitude and shifts the peak to lower frequency; negative '
              'g1 raises it (other parameters at the baseline: g2 = 0.1, tau = T/9).',
-        _verdict(ok_a, ok_n),
-        'peak ' + ', '.join(f'{r[0]}: {r[1]:.3f} at sigma {r[4]:+.4f}' for r in rows) + '.',
-        'peak ' + ', '.join(f'{r[0]}: {r[3]:.3f} at sigma {r[5]:+.4f}' for r in rows) + '.',
-        rows, PEAK_HEADER)
+        _verdict(ok_a, ok_n), text('study', 'sigma_study'), text('numeric', 'sigma_numeric'),
+        [_row(f'g1={g}', p) for g, p in zip(g1, ps)], PEAK_HEADER)
 
 
-def _claim4(cases, tau_grid):
-    ref_g1 = cases['g1=0.0']
-    red = {g: (_pct(cases[f'g1={g}'].peak['study'][1], ref_g1.peak['study'][1]),
-               _pct(cases[f'g1={g}'].peak['numeric'][1], ref_g1.peak['numeric'][1]))
-           for g in (0.1, 0.2, 0.3)}
-    ref_g2 = cases['g2=0.0']
-    red2 = {g: (_pct(cases[f'g2={g}'].peak['study'][1], ref_g2.peak['study'][1]),
-                _pct(cases[f'g2={g}'].peak['numeric'][1], ref_g2.peak['numeric'][1]))
-            for g in (-0.2, -0.15, -0.1)}
-    tau_d = [(t, cases[f'tau_d={t:.3f}T']) for t in tau_grid]
-    best_d_a = min(tau_d, key=lambda tc: tc[1].peak['study'][1])[0]
-    best_d_n = min(tau_d, key=lambda tc: tc[1].peak['numeric'][1])[0]
-    tau_v = {g2: [(t, cases[f'g2={g2}, tau_v={t:.3f}T']) for t in tau_grid] for g2 in (0.1, -0.1)}
-    best_v = {g2: (min(v, key=lambda tc: tc[1].peak['study'][1])[0],
-                   min(v, key=lambda tc: tc[1].peak['numeric'][1])[0]) for g2, v in tau_v.items()}
-    in_g1 = tuple(all(10 <= r[i] <= 30 for r in red.values()) for i in (0, 1))
-    in_g2 = tuple(all(15 <= r[i] <= 25 for r in red2.values()) for i in (0, 1))
-    d_ok = 0.25 <= best_d_a <= 1 / 3 + 1e-9, 0.25 <= best_d_n <= 1 / 3 + 1e-9
-    v_ok = all(0.5 <= b[0] <= 0.75 for b in best_v.values()), all(0.5 <= b[1] <= 0.75 for b in
-                                                                  best_v.values())
-    verdict = _verdict(all(x[0] for x in (in_g1, in_g2, d_ok, v_ok)),
-                       all(x[1] for x in (in_g1, in_g2, d_ok, v_ok)))
-    if verdict == 'does not hold' and any(any(x) for x in (in_g1, in_g2, d_ok, v_ok)):
+# ---- claim 4: recommended ranges --------------------------------------------------------------
+
+def _measure4(cases):
+    def red(label, ref):
+        return [_pct(cases[label].peak[m][1], cases[ref].peak[m][1]) for m in ('study',
+                                                                               'numeric')]
+    return {
+        'g1': {str(g): red(f'g1={g}', 'g1=0.0') for g in (0.1, 0.2, 0.3)},
+        'g2': {str(g): red(f'g2={g}', 'g2=0.0') for g in (-0.2, -0.15, -0.1)},
+        'tau_d': {f'{t:.4f}': red(f'tau_d={t:.3f}T', 'g1=0.0') for t in TAU_GRID},
+        'tau_v': {str(g2): {f'{t:.4f}': red(f'g2={g2}, tau_v={t:.3f}T', 'g2=0.0')
+                            for t in TAU_GRID} for g2 in (0.1, -0.1)},
+        'ranges': {'g1': [10.0, 30.0], 'g2': [15.0, 25.0], 'tau_d': [0.25, 1 / 3],
+                   'tau_v': [0.5, 0.75]}}
+
+
+def _compose4(n):
+    rg = n['ranges']
+    out = {}
+    for i, method in enumerate(('formula', 'numeric')):
+        g1 = [v[i] for v in n['g1'].values()]
+        g2 = [v[i] for v in n['g2'].values()]
+        best_d = max(n['tau_d'], key=lambda t: n['tau_d'][t][i])
+        best_v = {g2s: max(v, key=lambda t: v[t][i]) for g2s, v in n['tau_v'].items()}
+        out[method] = {
+            'g1': (min(g1), max(g1), all(rg['g1'][0] <= r <= rg['g1'][1] for r in g1)),
+            'g2': (min(g2), max(g2), all(rg['g2'][0] <= r <= rg['g2'][1] for r in g2)),
+            'tau_d': (float(best_d), rg['tau_d'][0] <= float(best_d) <= rg['tau_d'][1] + 1e-9),
+            'tau_v': ({k: float(t) for k, t in best_v.items()},
+                      all(rg['tau_v'][0] <= float(t) <= rg['tau_v'][1] for t in best_v.values()))}
+    flags = {m: [o['g1'][2], o['g2'][2], o['tau_d'][1], o['tau_v'][1]] for m, o in out.items()}
+    verdict = _verdict(all(flags['formula']), all(flags['numeric']))
+    if verdict == 'does not hold' and any(any(f) for f in flags.values()):
         verdict = 'partly holds'
-    rows = [(f'g1={g}', a, n) for g, (a, n) in red.items()]
-    rows += [(f'g2={g}', a, n) for g, (a, n) in red2.items()]
-    rows += [(f'tau_d={t:.3f}T', _pct(c.peak['study'][1], ref_g1.peak['study'][1]),
-              _pct(c.peak['numeric'][1], ref_g1.peak['numeric'][1])) for t, c in tau_d]
-    for g2, v in tau_v.items():
-        rows += [(f'g2={g2}, tau_v={t:.3f}T', _pct(c.peak['study'][1], ref_g2.peak['study'][1]),
-                  _pct(c.peak['numeric'][1], ref_g2.peak['numeric'][1])) for t, c in v]
-    bv = '; '.join(f'with g2={g2}: best tau_v {b[0]:.3f}T (formula), {b[1]:.3f}T (numeric)'
-                   for g2, b in best_v.items())
+
+    def where(lo, hi, rng):
+        if lo >= rng[0] and hi <= rng[1]:
+            return 'within'
+        if lo > rng[1]:
+            return 'above'
+        if hi < rng[0]:
+            return 'below'
+        return 'partly outside'
+
+    def text(m):
+        o = out[m]
+        bv = o['tau_v'][0]
+        depends = len(set(bv.values())) > 1
+        s = (f'g1 0.1..0.3 lowers the peak {o["g1"][0]:.1f}..{o["g1"][1]:.1f} % '
+             f'({where(o["g1"][0], o["g1"][1], rg["g1"])} the claimed 10-30 %); g2 -0.2..-0.1 '
+             f'{o["g2"][0]:.1f}..{o["g2"][1]:.1f} % ({where(o["g2"][0], o["g2"][1], rg["g2"])} '
+             f'the claimed 15-25 %); best tau_d {o["tau_d"][0]:.3f}T ('
+             + ('in' if o['tau_d'][1] else 'outside') + ' T/4..T/3); best tau_v '
+             + ', '.join(f'{t:.3f}T with g2 = {g}' for g, t in bv.items())
+             + (' (in T/2..3T/4)' if o['tau_v'][1] else ' (not all in T/2..3T/4)'))
+        if depends:
+            s += ('. The best tau_v depends on the sign of g2 (the first-harmonic damping is '
+                  'eta*w0 - w0*g2*cos(w0*tau_v) + g1*sin(w0*tau_d): a negative g2 damps most '
+                  'where cos(w0*tau_v) > 0, a positive g2 where it is < 0)')
+        return s + '.'
+    rows = [(f'g1={g}', *v) for g, v in n['g1'].items()]
+    rows += [(f'g2={g}', *v) for g, v in n['g2'].items()]
+    rows += [(f'tau_d={float(t):.3f}T', *v) for t, v in n['tau_d'].items()]
+    for g2, v in n['tau_v'].items():
+        rows += [(f'g2={g2}, tau_v={float(t):.3f}T', *r) for t, r in v.items()]
     return Claim(
         '4', 'Recommended ranges: g1 0.1..0.3 lowers the amplitude 10-30 %; g2 -0.2..-0.1 lowers '
              'it 15-25 %; tau_d best at T/4 (range T/4..T/3); tau_v T/2..3T/4, longer delays '
              'more stable.',
-        verdict,
-        'peak reduction vs the same case with that gain 0: '
-        + ', '.join(f'g1={g}: {r[0]:.1f} %' for g, r in red.items()) + '; '
-        + ', '.join(f'g2={g}: {r[0]:.1f} %' for g, r in red2.items())
-        + f'; best tau_d {best_d_a:.3f}T; {bv}.',
-        ', '.join(f'g1={g}: {r[1]:.1f} %' for g, r in red.items()) + '; '
-        + ', '.join(f'g2={g}: {r[1]:.1f} %' for g, r in red2.items())
-        + f'; best tau_d {best_d_n:.3f}T. The best tau_v depends on the sign of g2 '
-        '(the first-harmonic damping is eta*w0 - w0*g2*cos(w0*tau_v) + g1*sin(w0*tau_d): '
-        'a negative g2 damps most at tau_v -> 0 or T, a positive g2 at T/2).',
-        rows, ('case', 'peak reduction % (study formula)', 'peak reduction % (numeric)'))
+        verdict, 'peak reduction vs the same case with that gain 0: ' + text('formula'),
+        text('numeric'), rows,
+        ('case', 'peak reduction % (study formula)', 'peak reduction % (numeric)'))
 
 
-def _claim5():
+# ---- claim 5: time domain ---------------------------------------------------------------------
+
+def _measure5():
     from gear_ros.core.dde import solve
     from gear_ros.core.sweep import steady_amplitude
-    rows = []
-    results = {}
+    out = {}
     for name in ('none', 'optimal', 'poor'):
         plant, ctrl = load_scenario(name)
         r = solve(plant, ctrl, periods=400)
-        amp, mean = steady_amplitude(r.t, r.x, plant.forcing_period, 20)
-        amp_early, _ = steady_amplitude(r.t[: r.t.size // 2], r.x[: r.x.size // 2],
-                                        plant.forcing_period, 20)
-        n = ms.coefficients(plant, ctrl, 0.0, 'study')[1][0]
-        results[name] = (r.status, amp, amp_early, float(np.abs(r.x).max()), n)
-        rows.append((name, r.status, amp_early, amp, float(np.abs(r.x).max()), n))
-    none, opt, poor = results['none'], results['optimal'], results['poor']
-    settled = abs(opt[1] - opt[2]) < 1e-3 * opt[1]
-    small = opt[1] < none[1]
-    diverged = poor[0] == 'diverged'
-    verdict = 'holds' if (settled and small and diverged) else 'partly holds'
+        if r.status == 'diverged':
+            amp = amp_early = math.nan
+        else:
+            amp, _ = steady_amplitude(r.t, r.x, plant.forcing_period, 20)
+            amp_early, _ = steady_amplitude(r.t[: r.t.size // 2], r.x[: r.x.size // 2],
+                                            plant.forcing_period, 20)
+        out[name] = {'status': r.status, 'amplitude': amp, 'amplitude_early': amp_early,
+                     'max_abs': float(np.nanmax(np.abs(r.x))),
+                     'N': float(ms.coefficients(plant, ctrl, 0.0, 'study')[1][0])}
+    return out
+
+
+SETTLED = 1e-3          # relative change between periods 180-200 and 380-400: "settled"
+
+
+def _compose5(n):
+    none, opt, poor = n['none'], n['optimal'], n['poor']
+
+    def settled(r):
+        return (math.isfinite(r['amplitude']) and abs(r['amplitude'] - r['amplitude_early'])
+                < SETTLED * r['amplitude'])
+    sustained = settled(none) and none['amplitude'] > 0.1
+    small = settled(opt) and opt['amplitude'] < none['amplitude']
+    diverged = poor['status'] == 'diverged'
+    verdict = _share((sustained, small, diverged))
+    n_text = ', '.join(f'{k} {n[k]["N"]:.4f}' for k in ('none', 'optimal', 'poor'))
+    unstable = [k for k in ('none', 'optimal', 'poor') if n[k]['N'] <= 0.0]
+    analytic = (f'first-harmonic damping N: {n_text}'
+                + (f' (N <= 0 for {", ".join(unstable)}: the study\'s formula has no bounded '
+                   'steady state there, its proxy calls the equilibrium unstable)' if unstable
+                   else ' (N > 0 for all three: the formula predicts a bounded response for '
+                   'each)') + '.')
+
+    def state(name, r):
+        if r['status'] == 'diverged':
+            return f'{name}: diverged (max |x| {r["max_abs"]:.3g})'
+        change = abs(r['amplitude'] - r['amplitude_early'])
+        return (f'{name}: amplitude {r["amplitude"]:.4f}, '
+                + ('settled' if settled(r) else 'not settled')
+                + f' (change {change:.1e} between periods 180-200 and 380-400)')
+    numeric = '; '.join(state(k, n[k]) for k in ('none', 'optimal'))
+    if math.isfinite(opt['amplitude']) and math.isfinite(none['amplitude']):
+        numeric += f'; optimal is {_pct(opt["amplitude"], none["amplitude"]):.1f} % lower'
+    numeric += '; ' + state('poor', poor)
+    if not diverged and math.isfinite(poor['amplitude']):
+        numeric += (f': it does not diverge, it {"settles" if settled(poor) else "keeps"} '
+                    f'at {poor["amplitude"] / none["amplitude"]:.1f}x the uncontrolled amplitude')
+        if poor['amplitude'] > 2 * none['amplitude']:
+            numeric += (' (a self-excited oscillation that the hardening cubic stiffness bounds; '
+                        f'max |x| {poor["max_abs"]:.1f}'
+                        + (', far outside the range of the cubic backlash fit'
+                           if poor['max_abs'] > 2.0 else '') + ')')
     return Claim(
         '5', 'Time domain (RK4): no control keeps a sustained large oscillation; "optimal" '
              '(g1 = 0.2, g2 = -0.2, tau_d = T/4, tau_v = T/2) settles to a small stable limit '
              'cycle; "poor" (g1 = -0.2, g2 = 0.2, tau_d = tau_v = T/20) diverges.',
-        verdict,
-        f'first-harmonic damping N: none {none[4]:.4f}, optimal {opt[4]:.4f}, poor {poor[4]:.4f}'
-        ' (N < 0: the equilibrium of "poor" is unstable, the study\'s formula has no bounded '
-        'steady state there).',
-        f'none: amplitude {none[1]:.4f} (sustained); optimal: {opt[1]:.4f}, '
-        f'{_pct(opt[1], none[1]):.1f} % lower, settled to {abs(opt[1] - opt[2]):.1e} between '
-        f'periods 180-200 and 380-400; poor: {poor[0]}, '
-        + ('' if diverged else
-           f'it grows to a self-excited oscillation of amplitude {poor[1]:.2f} '
-           f'({poor[1] / none[1]:.1f}x the uncontrolled one, max |x| {poor[3]:.1f}) and stays '
-           'there: the hardening cubic stiffness bounds it, so in this model it does not '
-           'diverge, although |x| >> 1 is far outside the range of the cubic backlash fit'),
-        rows, ('scenario', 'status', 'amplitude (periods 180-200)',
-               'amplitude (periods 380-400)', 'max |x|', 'N (first-harmonic damping)'))
+        verdict, analytic, numeric + '.',
+        [(k, n[k]['status'], n[k]['amplitude_early'], n[k]['amplitude'], n[k]['max_abs'],
+          n[k]['N']) for k in ('none', 'optimal', 'poor')],
+        ('scenario', 'status', 'amplitude (periods 180-200)', 'amplitude (periods 380-400)',
+         'max |x|', 'N (first-harmonic damping)'))
 
 
-def _claim6(cases):
+# ---- claim 6: applications table, automotive under every reading ------------------------------
+
+def _fixed_sigma_reduction(case, ref):
+    """Largest reduction at one detuning (sigma grid), controlled vs reference, in %."""
+    a = np.fmax(*(s.amplitude for s in case.sweeps))
+    r = np.fmax(*(s.amplitude for s in ref.sweeps))
+    with np.errstate(all='ignore'):
+        red = 100.0 * (1.0 - a / r)
+    if not np.any(np.isfinite(red)):
+        return math.nan, math.nan
+    i = int(np.nanargmax(red))
+    return float(red[i]), float(SIGMA[i])
+
+
+def _measure6(cases):
     ref = cases['scenario none']
-    rows = []
-    texts = []
-    claimed = {'automotive': 'up to 40 % lower resonance amplitude',
-               'industrial': 'more stable, longer life', 'aerospace': 'better accuracy'}
-    verdicts = []
+    presets = {}
     for name in ('automotive', 'industrial', 'aerospace'):
         c = cases[f'scenario {name}']
-        ra = _pct(c.peak['study'][1], ref.peak['study'][1])
-        rn = _pct(c.peak['numeric'][1], ref.peak['numeric'][1])
-        rows.append((name, claimed[name], ra, rn, c.N, ref.N))
-        texts.append(f'{name}: peak {rn:.1f} % lower (numeric), {ra:.1f} % (formula), '
-                     f'N {c.N:.4f} vs {ref.N:.4f} uncontrolled')
+        presets[name] = {'formula': _pct(c.peak['study'][1], ref.peak['study'][1]),
+                         'numeric': _pct(c.peak['numeric'][1], ref.peak['numeric'][1]),
+                         'N': c.N}
+    readings = {}
+    for eta_name in ETA_READINGS:
+        refs = {'no control': cases[_kf_label('no control', 0.2, eta_name)],
+                'baseline control': cases[_kf_label('baseline control', 0.2, eta_name)]}
+        for tv_name in AUTOMOTIVE_TAU_V:
+            c = cases[_auto_label(tv_name, eta_name)]
+            for ref_name, r in refs.items():
+                fixed, at = _fixed_sigma_reduction(c, r)
+                readings[f'tau_v {tv_name}, {eta_name}, against {ref_name}'] = {
+                    'formula peak': _pct(c.peak['study'][1], r.peak['study'][1]),
+                    'simulated peak': _pct(c.peak['numeric'][1], r.peak['numeric'][1]),
+                    'simulated, one speed': fixed, 'sigma': at}
+    return {'presets': presets, 'N_none': ref.N, 'peak_none': ref.peak['numeric'][1],
+            'automotive_readings': readings, 'automotive_range': list(AUTOMOTIVE_RANGE)}
+
+
+def _judge_reduction(r, rng):
+    lo, hi = rng
+    if not math.isfinite(r):
+        return 'not defined (no bounded peak)'
+    if lo < r <= hi:
+        return 'holds'
+    if r > hi:
+        return 'larger than claimed'
+    return 'direction holds, the figure does not' if r > 0 else 'does not hold'
+
+
+def _compose6(n):
+    claimed = {'automotive': 'up to 40 % lower resonance amplitude',
+               'industrial': 'more stable, longer life', 'aerospace': 'better accuracy'}
+    rng = n['automotive_range']
+    rows, texts, verdicts = [], [], []
+    for name, p in n['presets'].items():
         if name == 'automotive':
-            v = ('holds' if 30 < rn <= 40 else
-                 'direction holds, the figure does not' if rn > 0 else 'does not hold')
+            v = _judge_reduction(p['numeric'], rng)
         else:
-            v = 'holds' if rn > 1 and c.N > ref.N else 'does not hold'
+            v = 'holds' if p['numeric'] > 1 and p['N'] > n['N_none'] else 'does not hold'
         verdicts.append(v)
-        texts[-1] += f' [{v}]'
+        rows.append((name, claimed[name], p['formula'], p['numeric'], p['N'], n['N_none']))
+        texts.append(f'{name}: peak {p["numeric"]:.1f} % lower (numeric), {p["formula"]:.1f} % '
+                     f'(formula), N {p["N"]:.4f} vs {n["N_none"]:.4f} uncontrolled [{v}]')
     overall = ('holds' if all(v == 'holds' for v in verdicts) else
                'does not hold' if all(v == 'does not hold' for v in verdicts) else 'partly holds')
+    judged = {}
+    for reading, r in n['automotive_readings'].items():
+        for metric in ('formula peak', 'simulated peak', 'simulated, one speed'):
+            judged[(reading, metric)] = _judge_reduction(r[metric], rng)
+            rows.append(('automotive: ' + reading, metric, r[metric],
+                         r['sigma'] if metric == 'simulated, one speed' else math.nan,
+                         judged[(reading, metric)], ''))
+    counts = {}
+    for v in judged.values():
+        counts[v] = counts.get(v, 0) + 1
+    sims = [r['simulated peak'] for r in n['automotive_readings'].values()
+            if math.isfinite(r['simulated peak'])]
+    readings_text = (
+        f' Automotive "up to 40 %" under every reading (tau_v {len(AUTOMOTIVE_TAU_V)} ways, '
+        f'damping {len(ETA_READINGS)} ways, against no control or the baseline control, and '
+        'three measures: formula peak, simulated peak, largest reduction at one speed; '
+        f'"holds" = a reduction in {rng[0]:g}..{rng[1]:g} %): '
+        + ', '.join(f'{c} {v}' for v, c in sorted(counts.items()))
+        + (f'; the simulated peak reduction ranges {min(sims):.1f}..{max(sims):.1f} %' if sims
+           else '') + '.')
     return Claim(
         '6', 'Applications table: automotive up to 40 % lower resonance amplitude; industrial '
              'more stable; aerospace better accuracy (marine: adaptive gains, not a preset).',
-        overall, '; '.join(texts) + '.',
+        overall, '; '.join(texts) + '.' + readings_text,
         'peak amplitude over sigma in -0.3..0.3 against the uncontrolled peak '
-        f'{ref.peak["numeric"][1]:.3f}. "Longer life" and "accuracy" are not quantities of '
-        'this model; they are read as "lower peak, more first-harmonic damping".',
-        rows, ('scenario', 'claimed', 'peak reduction % (formula)', 'peak reduction % (numeric)',
-               'N', 'N uncontrolled'))
+        f'{n["peak_none"]:.3f}. "Longer life" and "accuracy" are not quantities of this model; '
+        'they are read as "lower peak, more first-harmonic damping".',
+        rows, ('scenario / reading', 'claimed / measure', 'peak reduction % (formula) / %',
+               'peak reduction % (numeric) / at sigma', 'N / verdict', 'N uncontrolled'))
 
 
 def _claim_tau_v(taus=np.linspace(0.5, 0.75, 26)):
@@ -402,9 +682,16 @@ def _claim_tau_v(taus=np.linspace(0.5, 0.75, 26)):
 def _claim_optimal(cases):
     """Compare the 'optimal' preset's numeric peak with every other controlled case."""
     opt = cases['scenario optimal'].peak['numeric'][1]
-    others = [(label, c.peak['numeric'][1]) for label, c in cases.items()
-              if label != 'scenario optimal' and c.ctrl.enabled and c.bounded
-              and math.isfinite(c.peak['numeric'][1])]
+    ref = cases['scenario optimal']
+    others, seen = [], {ref.ctrl}
+    ordered = sorted(cases.items(), key=lambda lc: not lc[0].startswith('scenario '))
+    for label, c in ordered:
+        # The same plant (the study's baseline) and each controller once: the readings' extra
+        # cases (other damping, other kf) and repeated settings are left out.
+        if (c.plant == ref.plant and c.ctrl.enabled and c.ctrl not in seen and c.bounded
+                and math.isfinite(c.peak['numeric'][1])):
+            seen.add(c.ctrl)
+            others.append((label, c.peak['numeric'][1]))
     lower = sorted([(lab, a) for lab, a in others if a < opt], key=lambda r: r[1])
     verdict = 'holds' if not lower else 'does not hold'
     rows = [('scenario optimal', opt)] + lower[:8]
@@ -528,7 +815,31 @@ def _claim_design(cases):
     numeric = ('presets: ' + ', '.join(f'{r[0]} {"passes" if r[3] else "fails"} / '
                                        f'{"stable" if r[5] else "unstable"}' for r in rows)
                + f'; the check agrees with the exact verdict in {agree} of {len(rows)}.')
+    proxy = proxy_summary()
+    analytic += (" The study's equilibrium proxy N > 0 against the exact roots: wrong at "
+                 + ', '.join(f'{100 * v["share"]:.1f} % of the {v["plane"]} plane '
+                             f'({v["points"]} points, {v["range"]})' for v in proxy) + '.')
     return Claim(
         'design', 'Quick design check: g1^2 + (w0 g2)^2 < 4 w0^2 mu^2 + 9 d2^2 f0^4 avoids '
                   'instability.', verdict, analytic, numeric,
-        rows, ('scenario', 'lhs', 'rhs', 'check passes', 'N', 'equilibrium stable (exact roots)'))
+        rows, ('scenario', 'lhs', 'rhs', 'check passes', 'N', 'equilibrium stable (exact roots)'),
+        numbers={'search': dict(search), 'agree': agree,
+                 'presets': len(rows), 'proxy': proxy})
+
+
+PROXY_PLANES = (('g1', (-1.0, 1.0), 'tau_d_T', (0.0, 1.0)),
+                ('g2', (-1.0, 1.0), 'tau_v_T', (0.0, 1.0)))
+
+
+def proxy_summary(grid=101):
+    """Return, per plane (others at the baseline), the share where the proxy N > 0 is wrong."""
+    plant, ctrl = load_scenario('baseline')
+    out = []
+    for x, xr, y, yr in PROXY_PLANES:
+        r = proxy_misclassification(plant, ctrl, x, np.linspace(*xr, grid), y,
+                                    np.linspace(*yr, grid))
+        out.append({'plane': f'({x}, {y})', 'range': f'{x} in {xr[0]:g}..{xr[1]:g}, {y} in '
+                    f'{yr[0]:g}..{yr[1]:g}', 'points': r['points'], 'share': r['share'],
+                    'proxy_stable_unstable': r['proxy_stable_unstable'],
+                    'proxy_unstable_stable': r['proxy_unstable_stable']})
+    return out

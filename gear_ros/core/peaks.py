@@ -1,0 +1,225 @@
+"""
+Resonance peaks located by refinement, not by a parabola through grid points.
+
+Continuation sweeps that keep their states, then a golden-section search on the detuning with
+re-simulation. A sweep over a coarse sigma grid only brackets the peak. :func:`refine_peak`
+searches the bracket ``[sigma_(i-1), sigma_(i+1)]`` around the sweep's largest amplitude by
+golden section on ``-A(sigma)``, where every ``A(sigma)`` is a new steady state continued from
+the nearest already computed state *before* it in the sweep direction (history, state and
+forcing phase, as :func:`gear_ros.core.sweep.frequency_sweep` carries them). So the branch the
+sweep followed is followed into the bracket: where the peak sits next to a jump (the branch
+ends at a fold just past its maximum), points past the fold fall to the other branch and the
+search closes in on the branch's maximum from the side where the branch still exists. No
+parabola is fitted through a jump (where it overshoots: :func:`parabola_peak`).
+
+Tolerance: the search stops when the bracket is shorter than ``xatol`` in sigma (default
+``1e-4``, about 1/150 of the claims grid step); the peak reported is the largest amplitude
+actually simulated, each one a steady state to the sweep's ``tol`` (relative change of the
+per-period amplitude, default 1e-5). On a smooth peak the amplitude error from the sigma
+tolerance is second order (``A'' xatol^2 / 8``, below 1e-7 here); at a fold it is first order,
+``A'(sigma) xatol`` on the branch side.
+"""
+from dataclasses import dataclass
+import math
+
+from gear_ros.core.dde import _check, _History, _run_to_steady, MODES, OMEGA, pack, RUNNING, \
+    SK, SST
+from gear_ros.core.params import NO_CONTROL, with_updates
+from gear_ros.core.sweep import DEFAULTS, SweepResult
+import numpy as np
+
+XATOL = 1e-4
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0          # 0.618...
+MAX_EVALUATIONS = 60
+
+
+@dataclass
+class State:
+    """A continued state: delay-line arrays, state vector and forcing phase at a sigma."""
+
+    sigma: float
+    arrays: tuple
+    S: np.ndarray
+    phi: float
+    fresh: bool                                    # the constant initial history (t = 0)
+
+    def copy(self):
+        """Return a deep copy: the kernels write into the arrays."""
+        return State(self.sigma, tuple(a.copy() for a in self.arrays), self.S.copy(), self.phi,
+                     self.fresh)
+
+
+def initial_state(plant, ctrl, sigma):
+    """Return the constant static history the sweeps start from."""
+    hist = _History(plant, ctrl, plant.static_x, 0.0)
+    return State(float(sigma), hist.arrays, np.array([0.0, plant.static_x, 0.0, 0.0, RUNNING]),
+                 0.0, True)
+
+
+def continue_to(state, plant, ctrl, sigma, control='continuous', **settings):
+    """
+    Run to the steady state at ``sigma`` from ``state`` (left untouched).
+
+    Returns ``(amplitude, mean, periods, converged, end_state)``; ``end_state`` is ``None``
+    where the run diverged (amplitude NaN). Bit for bit the arithmetic of one point of
+    :func:`gear_ros.core.sweep.frequency_sweep`.
+    """
+    opts = {**DEFAULTS, **settings}
+    s = state.copy()
+    p = with_updates(plant, sigma=float(sigma))
+    _check(p, ctrl, control)
+    P = pack(p, ctrl, s.phi, breakpoints=s.fresh)
+    amp, mean, n, conv = _run_to_steady(P, MODES[control], *s.arrays, s.S, opts['min_periods'],
+                                        opts['max_periods'], opts['tol'], opts['settle'])
+    if s.S[SST] != RUNNING:
+        return math.nan, math.nan, n, False, None
+    t_end = s.S[SK] * p.dt
+    s.arrays[0][:] -= t_end                     # _History.shift: a new segment starts at t = 0
+    s.S[SK] = 0.0
+    s.phi = math.fmod(s.phi + P[OMEGA] * t_end, 2.0 * math.pi)
+    s.sigma, s.fresh = float(sigma), False
+    return amp, mean, n, conv, s
+
+
+def sweep(plant, ctrl=NO_CONTROL, sigma=(), direction='up', control='continuous', **settings):
+    """
+    Sweep as :func:`gear_ros.core.sweep.frequency_sweep` does, keeping the state at each point.
+
+    Returns ``(SweepResult, states)``; ``states[i]`` is the end state at ``sigma[i]`` (``None``
+    where not reached or diverged). The amplitudes equal ``frequency_sweep``'s bit for bit.
+    """
+    if direction not in ('up', 'down'):
+        raise ValueError(f"direction must be 'up' or 'down', got {direction!r}")
+    _check(plant, ctrl, control)
+    sig = np.asarray(sigma, dtype=float)
+    order = np.arange(sig.size) if direction == 'up' else np.arange(sig.size)[::-1]
+    out = np.full((4, sig.size), np.nan)
+    states = [None] * sig.size
+    if not sig.size:
+        return SweepResult(sig, out[0], out[1], out[2], out[3] == 1.0, direction), states
+    state = initial_state(plant, ctrl, sig[order[0]])
+    for i in order:
+        amp, mean, n, conv, state = continue_to(state, plant, ctrl, sig[i], control, **settings)
+        out[:, i] = amp, mean, n, conv
+        states[i] = state
+        if state is None:
+            break
+    return SweepResult(sig, out[0], out[1], out[2], out[3] == 1.0, direction), states
+
+
+@dataclass(frozen=True)
+class Peak:
+    """A refined peak: where, how large, how it was found."""
+
+    sigma: float
+    amplitude: float
+    method: str                     # 'golden' (refined), 'edge' (max at the grid's end), 'none'
+    bracket: tuple                  # (lo, hi) searched
+    evaluations: int
+    xatol: float
+
+
+def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, **settings):
+    """
+    Locate the peak of one sweep direction by golden section with re-simulation.
+
+    Parameters
+    ----------
+    plant, ctrl, control, settings
+        As for the sweep (the same steady-state settings).
+    result, states
+        A :func:`sweep` result and its states.
+    xatol : float
+        Stop when the bracket is shorter than this (sigma).
+
+    Returns
+    -------
+    Peak
+        ``method='edge'`` where the sweep's largest amplitude is its first or last point (no
+        bracket: the grid value), ``'none'`` where no point is finite.
+
+    """
+    if not xatol > 0.0:
+        raise ValueError(f'xatol must be > 0, got {xatol}')
+    a = result.amplitude
+    if not np.any(np.isfinite(a)):
+        return Peak(math.nan, math.nan, 'none', (math.nan, math.nan), 0, xatol)
+    i = int(np.nanargmax(a))
+    up = result.direction == 'up'
+    before, after = (i - 1, i + 1) if up else (i + 1, i - 1)
+    if not (0 <= before < a.size and 0 <= after < a.size) or states[before] is None:
+        return Peak(float(result.sigma[i]), float(a[i]), 'edge',
+                    (float(result.sigma[i]), float(result.sigma[i])), 0, xatol)
+    sign = 1.0 if up else -1.0
+    # Continuation starts: every state computed so far, on the branch the sweep followed.
+    starts = {float(result.sigma[before]): states[before]}
+    if states[i] is not None:
+        starts[float(result.sigma[i])] = states[i]
+    values = {float(result.sigma[before]): float(a[before]), float(result.sigma[i]): float(a[i])}
+    if np.isfinite(a[after]):
+        values[float(result.sigma[after])] = float(a[after])
+
+    def amplitude(s):
+        if s in values:
+            return values[s] if math.isfinite(values[s]) else -math.inf
+        origin = max((k for k in starts if sign * (s - k) > 0.0), key=lambda k: sign * k)
+        amp, _, _, _, end = continue_to(starts[origin], plant, ctrl, s, control, **settings)
+        values[s] = amp
+        if end is not None:
+            starts[s] = end
+        return amp if math.isfinite(amp) else -math.inf
+
+    lo, hi = sorted((float(result.sigma[before]), float(result.sigma[after])))
+    c = hi - GOLDEN * (hi - lo)
+    d = lo + GOLDEN * (hi - lo)
+    fc, fd = amplitude(c), amplitude(d)
+    evaluations = 2
+    while hi - lo > xatol and evaluations < MAX_EVALUATIONS:
+        if fc >= fd:
+            hi, d, fd = d, c, fc
+            c = hi - GOLDEN * (hi - lo)
+            fc = amplitude(c)
+        else:
+            lo, c, fc = c, d, fd
+            d = lo + GOLDEN * (hi - lo)
+            fd = amplitude(d)
+        evaluations += 1
+    finite = {s: v for s, v in values.items() if math.isfinite(v)}
+    s_best = max(finite, key=finite.get)
+    bracket = tuple(sorted((float(result.sigma[before]), float(result.sigma[after]))))
+    return Peak(s_best, finite[s_best], 'golden', bracket, evaluations, xatol)
+
+
+def sweep_peak(plant, ctrl=NO_CONTROL, sigma=(), control='continuous', xatol=XATOL, **settings):
+    """
+    Up and down sweeps and the refined peak of the direction with the larger amplitude.
+
+    Returns ``(up, down, Peak)``. Where both directions reach the same largest grid value
+    (no hysteresis at the peak), the up sweep is refined.
+    """
+    up, up_states = sweep(plant, ctrl, sigma, 'up', control, **settings)
+    down, down_states = sweep(plant, ctrl, sigma, 'down', control, **settings)
+    best_up = np.nanmax(up.amplitude) if np.any(np.isfinite(up.amplitude)) else -math.inf
+    best_down = np.nanmax(down.amplitude) if np.any(np.isfinite(down.amplitude)) else -math.inf
+    if best_down > best_up:
+        peak = refine_peak(plant, ctrl, down, down_states, control, xatol, **settings)
+    else:
+        peak = refine_peak(plant, ctrl, up, up_states, control, xatol, **settings)
+    return up, down, peak
+
+
+def parabola_peak(sigma, a):
+    """
+    Return ``(sigma, a)`` of the parabola through the grid maximum and its two neighbours.
+
+    The old estimate, kept to compare against (it overshoots where the peak sits at a jump).
+    """
+    i = int(np.nanargmax(a))
+    if 0 < i < a.size - 1 and np.all(np.isfinite(a[i - 1:i + 2])):
+        y0, y1, y2 = a[i - 1:i + 2]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            d = 0.5 * (y0 - y2) / den
+            h = sigma[1] - sigma[0]
+            return sigma[i] + d * h, y1 - 0.25 * (y0 - y2) * d
+    return sigma[i], a[i]

@@ -8,7 +8,7 @@ export AMENT_PREFIX_PATH := $(abspath $(VENV))$(if $(AMENT_PREFIX_PATH),:$(AMENT
 export MPLBACKEND ?= Agg
 export RERUN_LOG_TIME ?= 0
 
-.PHONY: setup demo test bench config clean
+.PHONY: setup demo test bench config readme clean
 
 setup: $(STAMP)
 
@@ -33,6 +33,11 @@ bench: setup
 # Regenerate config/*.yaml from the presets in gear_ros/core/scenarios.py.
 config: setup
 	$(PY) -c 'from gear_ros.core.scenarios import write_params_files; write_params_files("config")'
+
+# Recompute the claims (about 3 minutes) and rewrite the README's generated figure blocks.
+readme: setup
+	$(VENV)/bin/gear-ros claims --json --out docs/claims.json
+	$(VENV)/bin/gear-ros claims --from-json docs/claims.json --readme README.md
 
 clean:
 	rm -rf $(VENV) $(OUT) build install log *.egg-info

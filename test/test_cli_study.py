@@ -145,7 +145,7 @@ def test_bringup_accepts_a_params_file_with_plant_loop_settings(tmp_path):
 def test_claims_json_holds_every_claim_and_case():
     data = json.loads(gear_ros('claims', '--json').stdout)
     numbers = [c['number'] for c in data['claims']]
-    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design']
+    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design', 'loop']
     design = data['claims'][-1]
     assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
     assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']

@@ -196,6 +196,17 @@ def compose(number, numbers):
     return claim
 
 
+def revive(numbers):
+    """Return a JSON copy of ``Claim.numbers`` with null turned back into NaN."""
+    if numbers is None:
+        return math.nan
+    if isinstance(numbers, dict):
+        return {k: revive(v) for k, v in numbers.items()}
+    if isinstance(numbers, list):
+        return [revive(v) for v in numbers]
+    return numbers
+
+
 def _peaks(c):
     """Return the numbers of one case that the claims use."""
     return {'study': c.peak['study'][1], 'harmonic_balance': c.peak['harmonic_balance'][1],
@@ -392,7 +403,9 @@ def _compose3(n):
     for method, sig in (('study', 'sigma_study'), ('numeric', 'sigma_numeric')):
         parts[method] = (all(p[method] < ref[method] for p in pos),
                          all(p[sig] < ref[sig] for p in pos),
-                         all(p[method] > ref[method] for p in neg))
+                         # no bounded peak (JSON: null) counts as raised
+                         all(not math.isfinite(p[method]) or p[method] > ref[method]
+                             for p in neg))
     ok_a, ok_n = all(parts['study']), all(parts['numeric'])
 
     def text(method, sig):

@@ -146,7 +146,7 @@ def test_claims_json_holds_every_claim_and_case():
     data = json.loads(gear_ros('claims', '--json').stdout)
     numbers = [c['number'] for c in data['claims']]
     assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design', 'loop']
-    design = data['claims'][-1]
+    design = next(c for c in data['claims'] if c['number'] == 'design')
     assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
     assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']
     labels = {c['label'] for c in data['cases']}
@@ -155,6 +155,9 @@ def test_claims_json_holds_every_claim_and_case():
     plant, ctrl = load_scenario('none')
     assert none['peak']['study'][1] == pytest.approx(multiple_scales.peak(plant, ctrl,
                                                                           'study')[1])
+    assert none['refine']['method'] == 'golden'            # the peak is refined, not fitted
+    loop = data['claims'][-1]['numbers']
+    assert set(loop['scenarios']['optimal']) == {'ideal', 'lab', 'degraded'}
 
 
 def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):

@@ -324,8 +324,8 @@ def _judge_kf(ps, method, claimed, tol):
     narrows = bool(widths) and widths[-1] > widths[0]
     parts = [trend, values, narrows]
     verdict = 'holds' if all(parts) else ('partly holds' if trend else 'does not hold')
-    return {'peaks': a, 'trend': trend, 'max_dev': dev, 'values': values, 'widths': widths,
-            'narrows': narrows, 'verdict': verdict}
+    return {'peaks': a, 'trend': bool(trend), 'max_dev': dev, 'values': bool(values),
+            'widths': widths, 'narrows': bool(narrows), 'verdict': verdict}
 
 
 def _compose2(n):

@@ -22,79 +22,61 @@ steps, and the fit has no leakage from the mean).
 import math
 
 from gear_ros.core.dde import (_check, _plan, _substep, as_tuple, BHI, BLO, BMID, CONTINUOUS,
-                               D1, D2, DT, ENABLED, ETA, F, F0, G1, G2, KF, N_P, OMEGA, pack,
-                               PHI, TAUD, TAUV, UMAX, XLIM)
-from gear_ros.core.history import capacity_for
+                               D1, D2, DT, ENABLED, ETA, F, F0, G1, G2, KF, MODES, N_P, OMEGA,
+                               pack, PHI, TAUD, TAUV, UMAX, XLIM)
+from gear_ros.core.history import capacity_for, slopes3
 from gear_ros.core.params import with_updates
 from gear_ros.core.sweep import DEFAULTS
 from numba import njit
 import numpy as np
 
-# Rows of the per-member float table Q (tap plans: s, w0..w3 of the mid / end lookups of x / x').
+# Rows of the per-member float table Q; each tap (one delayed lookup) has 5 rows: s, w0..w3.
 (Q_ETA, Q_D1, Q_D2, Q_F0, Q_F, Q_KF, Q_G1, Q_G2, Q_UMAX, Q_EN, Q_XLIM, Q_TAUD, Q_TAUV, Q_PHI,
  Q_BLO, Q_BHI) = range(16)
-Q_TAP = 16            # 4 lookups (mid x, mid v, end x, end v) x (s, w0, w1, w2, w3)
-N_Q = Q_TAP + 20
+Q_TAP = 16
+N_TAPS = 4            # continuous: mid x, mid x', end x, end x'; sampled: start x, start x'
+N_Q = Q_TAP + 5 * N_TAPS
 # Rows of the output table (one column per member).
-(O_AMP, O_MEAN, O_PERIODS, O_CONV, O_DIV, O_STEPS) = range(6)
-O_SUMS = 6            # n, sum c, sum s, sum cc, sum ss, sum cs, sum x, sum xc, sum xs
+(O_AMP, O_MEAN, O_PERIODS, O_CONV, O_DIV, O_STEPS, O_STALL, O_LAST) = range(8)
+O_SUMS = 8            # n, sum c, sum s, sum cc, sum ss, sum cs, sum x, sum xc, sum xs
 N_OUT = O_SUMS + 9
 
 
-def _tables(P_rows):
-    """Per-member tables (Q, tap offsets) from packed parameter vectors, one row per member."""
+def _tables(P_rows, mode):
+    """Per-member tables (Q, tap lags) from packed parameter vectors, one row per member."""
     B = P_rows.shape[0]
     Q = np.zeros((N_Q, B))
-    M = np.zeros((4, B), dtype=np.int64)
+    M = np.zeros((N_TAPS, B), dtype=np.int64)
     cols = {Q_ETA: ETA, Q_D1: D1, Q_D2: D2, Q_F0: F0, Q_F: F, Q_KF: KF, Q_G1: G1, Q_G2: G2,
             Q_UMAX: UMAX, Q_EN: ENABLED, Q_XLIM: XLIM, Q_TAUD: TAUD, Q_TAUV: TAUV, Q_PHI: PHI,
             Q_BLO: BLO, Q_BHI: BHI}
     for row, col in cols.items():
         Q[row] = P_rows[:, col]
-    _fill_taps(P_rows, Q, M)
+    _fill_taps(P_rows, mode, Q, M)
     return Q, M
 
 
 @njit(cache=True)
-def _fill_taps(P_rows, Q, M):
+def _fill_taps(P_rows, mode, Q, M):
+    """
+    Tap plans per member, and each tap's lag: how many steps ahead its value is known.
+
+    A lookup at step k of the interval ``[j, j + 1]`` (``j = k + m``, ``m`` from the plan) is
+    fixed once sample ``j + 1`` and its x'' exist, i.e. at step ``j + 1``: ``-1 - m`` steps
+    ahead; a lookup on a sample itself (``s = 0``) once sample ``j`` exists, ``-m`` ahead.
+    """
     for i in range(P_rows.shape[0]):
-        _, mid, end = _plan(as_tuple(P_rows[i]), CONTINUOUS)
-        for n, tap in enumerate((mid[0], mid[1], end[0], end[1])):
+        start, mid, end = _plan(as_tuple(P_rows[i]), mode)
+        taps = (mid[0], mid[1], end[0], end[1]) if mode == CONTINUOUS else (
+            start[0], start[1], start[0], start[1])
+        for n, tap in enumerate(taps):
             m, s, w0, w1, w2, w3 = tap
-            M[n, i] = m
+            M[n, i] = max(0, -m if s == 0.0 else -1 - m)     # zero delay: the tap is unused
             Q[Q_TAP + 5 * n, i] = s
             Q[Q_TAP + 5 * n + 1, i] = w0
             Q[Q_TAP + 5 * n + 2, i] = w1
             Q[Q_TAP + 5 * n + 3, i] = w2
             Q[Q_TAP + 5 * n + 4, i] = w3
-
-
-@njit(cache=True, inline='always')
-def _tap_x(bx, bv, i, cnt, mask, m, s, w0, w1, w2, w3):
-    """``history.tap_x`` for member ``i`` (rows of ``bx``, ``bv``), as branch-free selects."""
-    j = cnt - 1 + m
-    i0 = j & mask
-    i1 = (j + 1) & mask
-    r = w0 * bx[i, i0] + w1 * bv[i, i0] + w2 * bx[i, i1] + w3 * bv[i, i1]
-    r = bx[i, i0] if s == 0.0 else r
-    return bx[i, 0] if j < 0 else r
-
-
-@njit(cache=True, inline='always')
-def _tap_v(bv, ba, i, cnt, mask, m, s, w0, w1, w2, w3):
-    """
-    ``history.tap_v`` for member ``i`` with x'' stored at both ends.
-
-    In continuous mode every sample a lookup reads has its x'' set (the newest one gets it at
-    the first stage of the step, before any lookup that could reach it), so the three-point
-    fallback of ``tap_v`` is never taken there and is left out.
-    """
-    j = cnt - 1 + m
-    i0 = j & mask
-    i1 = (j + 1) & mask
-    r = w0 * bv[i, i0] + w1 * ba[i, i0] + w2 * bv[i, i1] + w3 * ba[i, i1]
-    r = bv[i, i0] if s == 0.0 else r
-    return bv[i, 0] if j < 0 else r
 
 
 @njit(cache=True, inline='always')
@@ -107,14 +89,26 @@ def _fb(en, g1, g2, umax, xd, vd):
 
 
 @njit(cache=True, inline='always')
-def _lookups(Q, M, bx, bv, ba, i, cnt, mask, n):
-    """Delayed (x, x') of member ``i`` at lookup ``n`` (0 mid, 1 end) of the current step."""
-    q = Q_TAP + 10 * n
-    xd = _tap_x(bx, bv, i, cnt, mask, M[2 * n, i], Q[q, i], Q[q + 1, i], Q[q + 2, i],
-                Q[q + 3, i], Q[q + 4, i])
-    vd = _tap_v(bv, ba, i, cnt, mask, M[2 * n + 1, i], Q[q + 5, i], Q[q + 6, i], Q[q + 7, i],
-                Q[q + 8, i], Q[q + 9, i])
-    return xd, vd
+def _accel(eta, d1, d2, f0, f, kf, c, x, v, u):
+    """``dde._accel`` without the mesh harmonics (the batch runs none), same operations."""
+    return -eta * v - (1.0 + kf * c) * (d1 * x + d2 * x * x * x) + f0 + f * c + u
+
+
+@njit(cache=True, inline='always')
+def _put(D, Q, M, row, mask, n, i, fresh, y0, dy0, y1, dy1):
+    """
+    Store tap ``n`` of member ``i`` for the step it serves, from the interval just completed.
+
+    ``(y0, dy0)`` belong to the sample before the newest, ``(y1, dy1)`` to the newest: the
+    same Hermite sum as ``history.tap_x`` / ``tap_v``, operation for operation.
+    """
+    q = Q_TAP + 5 * n
+    s = Q[q, i]
+    if s == 0.0:
+        D[(row + M[n, i]) & mask, n, i] = y1
+    elif not fresh:
+        D[(row + M[n, i]) & mask, n, i] = (Q[q + 1, i] * y0 + Q[q + 2, i] * dy0
+                                           + Q[q + 3, i] * y1 + Q[q + 4, i] * dy1)
 
 
 @njit(cache=True, inline='always')
@@ -146,8 +140,13 @@ def _split_step(P, bx, bv, ba, cnt, k, x, v):
     return _substep(P, bx, bv, ba, meta, t, s0, 1.0, xs, vs)
 
 
+@njit(cache=True, inline='always')
+def _swap1(a, i, j):
+    a[i], a[j] = a[j], a[i]
+
+
 @njit(cache=True)
-def _swap(i, j, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums, perm):
+def _swap(i, j, Q, M, P_rows, D, bx, bv, ba, lanes, hi, lo, sums, perm):
     """Exchange members ``i`` and ``j`` in every per-member array."""
     for r in range(Q.shape[0]):
         Q[r, i], Q[r, j] = Q[r, j], Q[r, i]
@@ -155,7 +154,10 @@ def _swap(i, j, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, su
         M[r, i], M[r, j] = M[r, j], M[r, i]
     for r in range(P_rows.shape[1]):
         P_rows[i, r], P_rows[j, r] = P_rows[j, r], P_rows[i, r]
-    for r in range(cap):
+    for r in range(D.shape[0]):
+        for n in range(D.shape[1]):
+            D[r, n, i], D[r, n, j] = D[r, n, j], D[r, n, i]
+    for r in range(bx.shape[1]):
         bx[i, r], bx[j, r] = bx[j, r], bx[i, r]
         bv[i, r], bv[j, r] = bv[j, r], bv[i, r]
         ba[i, r], ba[j, r] = ba[j, r], ba[i, r]
@@ -164,54 +166,87 @@ def _swap(i, j, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, su
         lo[r, i], lo[r, j] = lo[r, j], lo[r, i]
         for c in range(sums.shape[1]):
             sums[r, c, i], sums[r, c, j] = sums[r, c, j], sums[r, c, i]
-    cnt[i], cnt[j] = cnt[j], cnt[i]
-    xs[i], xs[j] = xs[j], xs[i]
-    vs[i], vs[j] = vs[j], vs[i]
-    xde[i], xde[j] = xde[j], xde[i]
-    vde[i], vde[j] = vde[j], vde[i]
-    perm[i], perm[j] = perm[j], perm[i]
+    for r in range(lanes.shape[0]):
+        lanes[r, i], lanes[r, j] = lanes[r, j], lanes[r, i]
+    _swap1(perm, i, j)
+
+
+@njit(cache=True, inline='always')
+def _stalled(hi, lo, i, p, R, stall, settle, tol, max_periods):
+    """
+    Tell whether member ``i`` cannot settle within ``max_periods`` at its current rate.
+
+    Over the last ``stall`` periods the changes of the per-period amplitude are split in two
+    halves; with ``e1``, ``e2`` their largest changes, the change shrinks by ``e2 / e1`` per
+    half window. Stalled: no contraction (``e2 >= e1``: beating, quasi-periodic or chaotic
+    motion, a growing oscillation) or, extrapolating that rate, the change reaches the settling
+    threshold only after ``max_periods``.
+    """
+    half = (stall - 1) // 2
+    e1 = 0.0
+    e2 = 0.0
+    for n in range(stall - 1):
+        q = p - stall + 1 + n
+        d = abs(0.5 * (hi[q % R, i] - lo[q % R, i]) - 0.5 * (hi[(q - 1) % R, i]
+                                                             - lo[(q - 1) % R, i]))
+        if n < half:
+            e1 = max(e1, d)
+        elif n >= stall - 1 - half:
+            e2 = max(e2, d)
+    last = (p - 1) % R
+    scale = max(abs(0.5 * (hi[last, i] - lo[last, i])), 1e-6) * tol
+    if not e2 > scale:
+        return False
+    if e2 >= e1:
+        return True
+    rate = math.log(e2 / e1) / (stall - 1 - half)     # per period (< 0)
+    return p + math.log(scale / e2) / rate + settle > max_periods
 
 
 @njit(cache=True)
-def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, shared,
-                     min_periods, max_periods, tol, settle, out, perm):
+def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, shared,
+                     min_periods, max_periods, tol, settle, stall, out, perm):
     """
     Run every member to steady state (``dde._run_to_steady`` per member, in lock step).
 
-    Members finished (settled, diverged or out of periods) are swapped to the end of the
-    arrays so the loops run over the first ``n_act`` only; ``perm[i]`` is the original index of
-    the member now in column/row ``i``. Results go to ``out[:, perm[i]]``.
+    ``lanes`` rows: x, x' (newest sample), x, x', x'' (the one before), x' (the one before
+    that), start-of-step delayed x, x' (continuous: the end lookups of the step before).
+    ``D[r, n, i]``: tap ``n`` of member ``i`` for the step ``r`` steps from now (ring, mask
+    ``cap - 1``), stored by :func:`_put` as soon as its interval is complete, so the steps read
+    contiguous rows and never the delay line. ``bx``, ``bv``, ``ba``: the delay line itself,
+    kept only while a member still has a step to split at a breakpoint.
+
+    Members finished (settled, diverged, out of periods, stalled) are swapped to the end of
+    the arrays so the loops run over the first ``n_act`` only; ``perm[i]`` is the original index
+    of the member now in column/row ``i``. Results go to ``out[:, perm[i]]``.
     """
+    xs, vs, xp, vp, ap, vpp, xde, vde = (lanes[0], lanes[1], lanes[2], lanes[3], lanes[4],
+                                         lanes[5], lanes[6], lanes[7])
     B = xs.shape[0]
+    cap = D.shape[0]
     mask = cap - 1
+    cont = mode == CONTINUOUS
     period = 2.0 * math.pi / omega
-    R = settle + 1
+    R = max(settle + 1, stall)
     hi = np.empty((R, B))
     lo = np.empty((R, B))
     sums = np.zeros((R, 9, B))
     tsum = np.zeros((R, 6))
-    xde = np.empty(B)
-    vde = np.empty(B)
     xn = np.empty(B)
     vn = np.empty(B)
-    a1v = np.empty(B)
-    xma = np.empty(B)
-    vma = np.empty(B)
+    a1v = np.zeros(B)
     okv = np.empty(B, dtype=np.bool_)
     c1a = np.empty(B)
     c2a = np.empty(B)
     c4a = np.empty(B)
     s4a = np.empty(B)
     split_any_hi = -math.inf
-    for i in range(B):
-        split_any_hi = max(split_any_hi, Q[Q_BHI, i])
-    # Start lookups (dde._plan: the start taps are the end taps seen one sample later).
-    for i in range(B):
-        xd, vd = _lookups(Q, M, bx, bv, ba, i, cnt[i] - 1, mask, 1)
-        xde[i] = xd
-        vde[i] = vd
+    if cont:
+        for i in range(B):
+            split_any_hi = max(split_any_hi, Q[Q_BHI, i])
     n_act = B
     k = 0.0
+    ik = 0
     c4s = 0.0
     s4s = 0.0
     phi0 = Q[Q_PHI, 0]
@@ -230,6 +265,8 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
         t_end = (p + 1) * period
         while k * h < t_end - 1e-12:
             t = k * h
+            row = ik & mask
+            raw = split_any_hi + h > t
             # Forcing phase at the stages: once for the batch when it shares phi.
             if shared:
                 c2s = math.cos(omega * (t + 0.5 * h) + phi0)
@@ -247,71 +284,117 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                     arg = omega * ((k + 1.0) * h) + ph
                     c4a[i] = math.cos(arg)
                     s4a[i] = math.sin(arg)
-            # Stage 1 (contiguous arrays only: vectorised).
-            for i in range(n_act):
-                x = xs[i]
-                v = vs[i]
-                c1 = c1a[i]
-                u1 = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
-                         x if Q[Q_TAUD, i] == 0.0 else xde[i],
-                         v if Q[Q_TAUV, i] == 0.0 else vde[i])
-                a1v[i] = (-Q[Q_ETA, i] * v - (1.0 + Q[Q_KF, i] * c1)
-                          * (Q[Q_D1, i] * x + Q[Q_D2, i] * x * x * x)
-                          + Q[Q_F0, i] + Q[Q_F, i] * c1 + u1)
-            # x'' of the newest sample, then the delay-line lookups (gathers: scalar loop).
-            for i in range(n_act):
-                c = cnt[i]
-                ba[i, (c - 1) & mask] = a1v[i]
-                xm, vm = _lookups(Q, M, bx, bv, ba, i, c, mask, 0)
-                xe, ve = _lookups(Q, M, bx, bv, ba, i, c, mask, 1)
-                xma[i] = xm
-                vma[i] = vm
-                xde[i] = xe
-                vde[i] = ve
-            # Stages 2 to 4 and the new state (contiguous arrays only: vectorised).
-            for i in range(n_act):
-                eta = Q[Q_ETA, i]
-                d1 = Q[Q_D1, i]
-                d2 = Q[Q_D2, i]
-                f0 = Q[Q_F0, i]
-                f = Q[Q_F, i]
-                kf = Q[Q_KF, i]
-                g1 = Q[Q_G1, i]
-                g2 = Q[Q_G2, i]
-                umax = Q[Q_UMAX, i]
-                en = Q[Q_EN, i]
-                zd = Q[Q_TAUD, i] == 0.0
-                zv = Q[Q_TAUV, i] == 0.0
-                c2 = c2a[i]
-                c4 = c4a[i]
-                x = xs[i]
-                v = vs[i]
-                a1 = a1v[i]
-                xm = xma[i]
-                vm = vma[i]
-                x2 = x + 0.5 * h * v
-                v2 = v + 0.5 * h * a1
-                u2 = _fb(en, g1, g2, umax, x2 if zd else xm, v2 if zv else vm)
-                a2 = -eta * v2 - (1.0 + kf * c2) * (d1 * x2 + d2 * x2 * x2 * x2) + f0 + f * c2 + u2
-                x3 = x + 0.5 * h * v2
-                v3 = v + 0.5 * h * a2
-                u3 = _fb(en, g1, g2, umax, x3 if zd else xm, v3 if zv else vm)
-                a3 = -eta * v3 - (1.0 + kf * c2) * (d1 * x3 + d2 * x3 * x3 * x3) + f0 + f * c2 + u3
-                x4 = x + h * v3
-                v4 = v + h * a3
-                u4 = _fb(en, g1, g2, umax, x4 if zd else xde[i], v4 if zv else vde[i])
-                a4 = -eta * v4 - (1.0 + kf * c4) * (d1 * x4 + d2 * x4 * x4 * x4) + f0 + f * c4 + u4
-                xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-                vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            if split_any_hi > t:
+            if cont:
+                # Stage 1: the start lookups are the end lookups of the step before.
                 for i in range(n_act):
-                    if _needs_split(Q[Q_BLO, i], Q[Q_BHI, i], P_rows[i, BMID], t, h):
-                        P = as_tuple(P_rows[i])
-                        xnew, vnew = _split_step(P, bx[i, :cap], bv[i, :cap], ba[i, :cap],
-                                                 cnt[i], k, xs[i], vs[i])
-                        xn[i] = xnew
-                        vn[i] = vnew
-            # Accept the step (contiguous: vectorised), then push the samples (scatter).
+                    x = xs[i]
+                    v = vs[i]
+                    u1 = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
+                             x if Q[Q_TAUD, i] == 0.0 else xde[i],
+                             v if Q[Q_TAUV, i] == 0.0 else vde[i])
+                    a1v[i] = _accel(Q[Q_ETA, i], Q[Q_D1, i], Q[Q_D2, i], Q[Q_F0, i], Q[Q_F, i],
+                                    Q[Q_KF, i], c1a[i], x, v, u1)
+                if raw:
+                    for i in range(n_act):
+                        ba[i, nn[i] & mask] = a1v[i]
+                # The interval ending at the newest sample is complete (its x'' is known):
+                # every lookup that falls in it, for whichever later step, is fixed now.
+                for i in range(n_act):
+                    fresh = nn[i] == 0
+                    _put(D, Q, M, row, mask, 0, i, fresh, xp[i], vp[i], xs[i], vs[i])
+                    _put(D, Q, M, row, mask, 1, i, fresh, vp[i], ap[i], vs[i], a1v[i])
+                    _put(D, Q, M, row, mask, 2, i, fresh, xp[i], vp[i], xs[i], vs[i])
+                    _put(D, Q, M, row, mask, 3, i, fresh, vp[i], ap[i], vs[i], a1v[i])
+                # Stages 2 to 4 and the new state (contiguous arrays only: vectorised).
+                for i in range(n_act):
+                    eta = Q[Q_ETA, i]
+                    d1 = Q[Q_D1, i]
+                    d2 = Q[Q_D2, i]
+                    f0 = Q[Q_F0, i]
+                    f = Q[Q_F, i]
+                    kf = Q[Q_KF, i]
+                    g1 = Q[Q_G1, i]
+                    g2 = Q[Q_G2, i]
+                    umax = Q[Q_UMAX, i]
+                    en = Q[Q_EN, i]
+                    zd = Q[Q_TAUD, i] == 0.0
+                    zv = Q[Q_TAUV, i] == 0.0
+                    c2 = c2a[i]
+                    c4 = c4a[i]
+                    x = xs[i]
+                    v = vs[i]
+                    a1 = a1v[i]
+                    xm = D[row, 0, i]
+                    vm = D[row, 1, i]
+                    xe = D[row, 2, i]
+                    ve = D[row, 3, i]
+                    x2 = x + 0.5 * h * v
+                    v2 = v + 0.5 * h * a1
+                    u2 = _fb(en, g1, g2, umax, x2 if zd else xm, v2 if zv else vm)
+                    a2 = _accel(eta, d1, d2, f0, f, kf, c2, x2, v2, u2)
+                    x3 = x + 0.5 * h * v2
+                    v3 = v + 0.5 * h * a2
+                    u3 = _fb(en, g1, g2, umax, x3 if zd else xm, v3 if zv else vm)
+                    a3 = _accel(eta, d1, d2, f0, f, kf, c2, x3, v3, u3)
+                    x4 = x + h * v3
+                    v4 = v + h * a3
+                    u4 = _fb(en, g1, g2, umax, x4 if zd else xe, v4 if zv else ve)
+                    a4 = _accel(eta, d1, d2, f0, f, kf, c4, x4, v4, u4)
+                    xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                    vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                    xde[i] = xe
+                    vde[i] = ve
+                if split_any_hi > t:
+                    for i in range(n_act):
+                        if _needs_split(Q[Q_BLO, i], Q[Q_BHI, i], P_rows[i, BMID], t, h):
+                            P = as_tuple(P_rows[i])
+                            xnew, vnew = _split_step(P, bx[i, :cap], bv[i, :cap],
+                                                     ba[i, :cap], nn[i] + 1, k, xs[i], vs[i])
+                            xn[i] = xnew
+                            vn[i] = vnew
+            else:
+                # Sampled: the force from the step-start lookups, held over the step. x'' is
+                # not stored: x' lookups take three-point slopes (history.tap_v), known once
+                # the interval's end sample exists.
+                for i in range(n_act):
+                    fresh = nn[i] == 0
+                    x = xs[i]
+                    v = vs[i]
+                    _put(D, Q, M, row, mask, 0, i, fresh, xp[i], vp[i], x, v)
+                    if nn[i] >= 2:
+                        a0, a1 = slopes3(h, h, vpp[i], vp[i], v)
+                    else:
+                        a0 = (v - vp[i]) / h
+                        a1 = a0
+                    _put(D, Q, M, row, mask, 1, i, fresh, vp[i], a0, v, a1)
+                for i in range(n_act):
+                    eta = Q[Q_ETA, i]
+                    d1 = Q[Q_D1, i]
+                    d2 = Q[Q_D2, i]
+                    f0 = Q[Q_F0, i]
+                    f = Q[Q_F, i]
+                    kf = Q[Q_KF, i]
+                    c1 = c1a[i]
+                    c2 = c2a[i]
+                    c4 = c4a[i]
+                    x = xs[i]
+                    v = vs[i]
+                    u = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
+                            x if Q[Q_TAUD, i] == 0.0 else D[row, 0, i],
+                            v if Q[Q_TAUV, i] == 0.0 else D[row, 1, i])
+                    a1 = _accel(eta, d1, d2, f0, f, kf, c1, x, v, u)
+                    x2 = x + 0.5 * h * v
+                    v2 = v + 0.5 * h * a1
+                    a2 = _accel(eta, d1, d2, f0, f, kf, c2, x2, v2, u)
+                    x3 = x + 0.5 * h * v2
+                    v3 = v + 0.5 * h * a2
+                    a3 = _accel(eta, d1, d2, f0, f, kf, c2, x3, v3, u)
+                    x4 = x + h * v3
+                    v4 = v + h * a3
+                    a4 = _accel(eta, d1, d2, f0, f, kf, c4, x4, v4, u)
+                    xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                    vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            # Accept the step (contiguous: vectorised).
             for i in range(n_act):
                 xnew = xn[i]
                 vnew = vn[i]
@@ -319,8 +402,13 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                 okv[i] = ok
                 c4 = c4a[i]
                 s4 = s4a[i]
+                vpp[i] = vp[i] if ok else vpp[i]
+                xp[i] = xs[i] if ok else xp[i]
+                vp[i] = vs[i] if ok else vp[i]
+                ap[i] = a1v[i] if ok else ap[i]
                 xs[i] = xnew if ok else xs[i]
                 vs[i] = vnew if ok else vs[i]
+                nn[i] += 1 if ok else 0
                 hi[slot, i] = xnew if (ok and xnew > hi[slot, i]) else hi[slot, i]
                 lo[slot, i] = xnew if (ok and xnew < lo[slot, i]) else lo[slot, i]
                 xw = xnew if ok else 0.0
@@ -328,6 +416,12 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                 sums[slot, 7, i] += xw * c4
                 sums[slot, 8, i] += xw * s4
                 c1a[i] = c4
+            if raw:
+                for i in range(n_act):
+                    if okv[i]:
+                        r = nn[i] & mask
+                        bx[i, r] = xs[i]
+                        bv[i, r] = vs[i]
             # Sums of the fit's basis: once for the batch when it shares the phase.
             if shared:
                 tsum[slot, 0] += 1.0
@@ -347,13 +441,8 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                     sums[slot, 3, i] += w * (c4 * c4)
                     sums[slot, 4, i] += w * (s4 * s4)
                     sums[slot, 5, i] += w * (c4 * s4)
-            for i in range(n_act):
-                if okv[i]:
-                    slot_new = cnt[i] & mask
-                    bx[i, slot_new] = xn[i]
-                    bv[i, slot_new] = vn[i]
-                    cnt[i] += 1
             k += 1.0
+            ik += 1
             # Diverged members leave the batch at once (the single-run kernel returns there).
             i = 0
             while i < n_act:
@@ -363,18 +452,20 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                 o = perm[i]
                 out[O_AMP, o] = math.nan
                 out[O_MEAN, o] = math.nan
+                out[O_LAST, o] = math.nan
                 out[O_PERIODS, o] = p
                 out[O_CONV, o] = 0.0
                 out[O_DIV, o] = 1.0
+                out[O_STALL, o] = 0.0
                 out[O_STEPS, o] = k - 1.0
                 for c in range(9):
                     out[O_SUMS + c, o] = math.nan
                 n_act -= 1
                 if i != n_act:
-                    _swap(i, n_act, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo,
-                          sums, perm)
-                    okv[i], okv[n_act] = okv[n_act], okv[i]
-                    c1a[i], c1a[n_act] = c1a[n_act], c1a[i]
+                    _swap(i, n_act, Q, M, P_rows, D, bx, bv, ba, lanes, hi, lo, sums, perm)
+                    _swap1(nn, i, n_act)
+                    _swap1(okv, i, n_act)
+                    _swap1(c1a, i, n_act)
         p += 1
         if p < max(min_periods, settle + 1) and p < max_periods:
             continue
@@ -392,7 +483,10 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                     if abs(a_q - a_prev) > scale:
                         ok = False
                         break
-            if not (ok or p >= max_periods):
+            stalled = (not ok and stall > 0 and p >= max(min_periods, stall)
+                       and p < max_periods
+                       and _stalled(hi, lo, i, p, R, stall, settle, tol, max_periods))
+            if not (ok or p >= max_periods or stalled):
                 i += 1
                 continue
             first = max(0, p - settle)
@@ -410,57 +504,91 @@ def _batch_to_steady(P_rows, Q, M, cap, bx, bv, ba, cnt, xs, vs, omega, h, share
                     else:
                         out[O_SUMS + c, o] += sums[q % R, c, i]
             out[O_AMP, o] = 0.5 * (x_max - x_min)
+            out[O_LAST, o] = out[O_AMP, o]
             out[O_MEAN, o] = 0.5 * (x_max + x_min)
             out[O_PERIODS, o] = p
-            out[O_CONV, o] = 1.0 if (p < max_periods or ok) else 0.0
+            out[O_CONV, o] = 1.0 if (p < max_periods or ok) and not stalled else 0.0
             out[O_DIV, o] = 0.0
+            out[O_STALL, o] = 1.0 if stalled else 0.0
             out[O_STEPS, o] = k
             n_act -= 1
             if i != n_act:
-                _swap(i, n_act, cap, Q, M, P_rows, bx, bv, ba, cnt, xs, vs, xde, vde, hi, lo, sums,
-                      perm)
-                c1a[i], c1a[n_act] = c1a[n_act], c1a[i]
+                _swap(i, n_act, Q, M, P_rows, D, bx, bv, ba, lanes, hi, lo, sums, perm)
+                _swap1(nn, i, n_act)
+                _swap1(c1a, i, n_act)
+
+
+# Rows of BatchState.lanes (see _batch_to_steady).
+(L_X, L_V, L_XP, L_VP, L_AP, L_VPP, L_XDE, L_VDE) = range(8)
 
 
 class BatchState:
     """
-    State of a batch of trajectories: delay lines (one row per member), ``x``, ``x'``, counts.
+    State of a batch of trajectories, one column (or row) per member.
 
     Starts from each member's constant history ``(x0, 0)`` at ``t = 0``; a continued sweep
     passes the same state from one detuning to the next (its time restarts at 0 each segment,
-    as ``frequency_sweep`` shifts its history).
+    as ``frequency_sweep`` shifts its history). Holds the newest samples (``lanes``), the sample
+    count ``n``, the ring ``D`` of lookups already fixed for coming steps (indexed by each
+    member's own step count), and the delay line ``bx``, ``bv``, ``ba`` (only needed, and only
+    kept, while steps still split at breakpoints: the start of a fresh run).
     """
 
     def __init__(self, x0, cap):
         x0 = np.asarray(x0, dtype=float)
         n = x0.size
-        # Rows of cap samples (a power of two), padded so that the members' rows, and the
-        # three arrays, start in different cache sets (a stride of cap doubles would put the
-        # same slot of every member in one set: conflict misses).
         self.cap = cap
+        self.lanes = np.zeros((8, n))
+        self.lanes[L_X] = x0
+        self.n = np.zeros(n, dtype=np.int64)
+        self.D = np.full((cap, N_TAPS, n), np.nan)
+        # Rows of cap samples (a power of two), padded so that the members' rows, and the
+        # three arrays, start in different cache sets.
         self.bx = np.zeros((n, cap + 8))
         self.bv = np.zeros((n, cap + 24))
         self.ba = np.full((n, cap + 40), np.nan)
         self.bx[:, 0] = x0
-        self.cnt = np.ones(n, dtype=np.int64)
-        self.x = x0.copy()
-        self.v = np.zeros(n)
+
+    _MEMBER_AXIS = {'lanes': 1, 'n': 0, 'D': 2, 'bx': 0, 'bv': 0, 'ba': 0}
 
     def take(self, idx):
         """Return the members ``idx`` as a new state (copies)."""
         sub = BatchState.__new__(BatchState)
         sub.cap = self.cap
-        for name in ('bx', 'bv', 'ba', 'cnt', 'x', 'v'):
-            setattr(sub, name, getattr(self, name)[idx].copy())
+        for name, axis in self._MEMBER_AXIS.items():
+            setattr(sub, name, np.take(getattr(self, name), idx, axis=axis))
         return sub
 
     def put(self, idx, sub):
         """Write the members of ``sub`` back at ``idx``."""
-        for name in ('bx', 'bv', 'ba', 'cnt', 'x', 'v'):
-            getattr(self, name)[idx] = getattr(sub, name)
+        for name, axis in self._MEMBER_AXIS.items():
+            arr = getattr(self, name)
+            index = [slice(None)] * arr.ndim
+            index[axis] = idx
+            arr[tuple(index)] = getattr(sub, name)
 
 
-def _run_rows(P_rows, state, opts):
+def _start_lookups(state, Q, M, mode):
+    """
+    Fill the lookups that fall in the constant history of members that have not started.
+
+    A lookup at step ``k`` reads the constant past ``(x0, x'0)`` when ``k + m < 0``, i.e. for
+    the first ``lag`` steps (``lag + 1`` when it interpolates, ``s != 0``).
+    """
+    fresh = np.flatnonzero(state.n == 0)
+    x0 = state.lanes[L_X, fresh]
+    v0 = state.lanes[L_V, fresh]
+    state.D[:, :, fresh] = np.nan
+    for n in range(N_TAPS):
+        first = M[n, fresh] + (Q[Q_TAP + 5 * n, fresh] != 0.0)
+        value = x0 if n % 2 == 0 else v0
+        for col, count, val in zip(fresh, first, value):
+            state.D[:count, n, col] = val
+    state.lanes[L_XDE, fresh] = x0
+    state.lanes[L_VDE, fresh] = v0
+
+
+def _run_rows(P_rows, state, opts, mode=CONTINUOUS):
     """
     Run one batch (members sharing omega and dt) to steady state; ``state`` advances in place.
 
@@ -475,16 +603,29 @@ def _run_rows(P_rows, state, opts):
         raise ValueError('a batch needs one forcing frequency and one step dt')
     shared = bool(np.all(P_rows[:, PHI] == P_rows[0, PHI]))
     P_rows = np.ascontiguousarray(P_rows, dtype=float).copy()
-    Q, M = _tables(P_rows)
+    Q, M = _tables(P_rows, mode)
+    _start_lookups(state, Q, M, mode)
+    cap = state.cap
+    mask = cap - 1
+    # Each member's ring as seen from its current step (row 0 = now), contiguous for the kernel.
+    rows = (np.arange(cap)[:, None] + state.n[None, :]) & mask
+    cols = np.arange(n)[None, :]
+    D = np.ascontiguousarray(state.D[rows, :, cols].transpose(0, 2, 1))
     perm = np.arange(n, dtype=np.int64)
-    _batch_to_steady(P_rows, Q, M, state.cap, state.bx, state.bv, state.ba, state.cnt, state.x,
-                     state.v, omega, h, shared, int(opts['min_periods']), int(opts['max_periods']),
-                     float(opts['tol']), int(opts['settle']), out, perm)
-    for name in ('bx', 'bv', 'ba', 'cnt', 'x', 'v'):
+    lanes = np.ascontiguousarray(state.lanes)
+    _batch_to_steady(mode, P_rows, Q, M, D, state.bx, state.bv, state.ba, lanes, state.n, omega,
+                     h, shared, int(opts['min_periods']), int(opts['max_periods']),
+                     float(opts['tol']), int(opts['settle']), int(opts.get('stall', 0)), out,
+                     perm)
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(n)
+    state.lanes[...] = lanes[:, inv]
+    state.n[...] = state.n[inv]
+    for name in ('bx', 'bv', 'ba'):
         arr = getattr(state, name)
-        restored = np.empty_like(arr)
-        restored[perm] = arr
-        arr[...] = restored
+        arr[...] = arr[inv]
+    D = D[:, :, inv]
+    state.D[rows, :, cols] = D.transpose(0, 2, 1)
     return out
 
 
@@ -513,16 +654,28 @@ def _result(out):
             'first_harmonic': np.where(diverged, np.nan, first_harmonic(out)),
             'mean': np.where(diverged, np.nan, out[O_MEAN]),
             'periods': out[O_PERIODS].astype(int), 'converged': out[O_CONV] == 1.0,
-            'diverged': diverged}
+            'diverged': diverged, 'stalled': out[O_STALL] == 1.0}
 
 
 def _cap(cases):
     return max(capacity_for(c.max_delay_T * p.period, p.dt) for p, c in cases)
 
 
-def batch_steady(cases, batch_size=32, **settings):
+def _opts(settings, control):
+    if control not in MODES:
+        raise ValueError(f'control must be one of {", ".join(MODES)}, got {control!r}')
+    unknown = sorted(set(settings) - set(DEFAULTS) - {'stall'})
+    if unknown:
+        raise ValueError(f'unknown setting(s) {", ".join(unknown)}')
+    opts = {**DEFAULTS, 'stall': 0, **settings}
+    if opts['stall'] and opts['stall'] < 5:
+        raise ValueError(f'stall must be 0 (off) or at least 5 periods, got {opts["stall"]}')
+    return opts
+
+
+def batch_steady(cases, batch_size=32, control='continuous', **settings):
     """
-    Steady state of many ``(plant, ctrl)`` pairs with the batch kernel (continuous control).
+    Steady state of many ``(plant, ctrl)`` pairs with the batch kernel.
 
     Parameters
     ----------
@@ -532,21 +685,28 @@ def batch_steady(cases, batch_size=32, **settings):
         most ``batch_size`` members.
     batch_size : int
         Most members advanced together by one kernel call.
+    control : str
+        ``'continuous'`` or ``'sampled'`` (the control laws of :mod:`gear_ros.core.dde`).
     **settings
-        ``min_periods``, ``max_periods``, ``tol``, ``settle`` (defaults: ``sweep.DEFAULTS``).
+        ``min_periods``, ``max_periods``, ``tol``, ``settle`` (defaults: ``sweep.DEFAULTS``);
+        ``stall``: 0 (default, off) or a window of periods (>= 5) for stopping members that
+        cannot settle within ``max_periods`` (see :func:`_stalled`); they are flagged
+        ``stalled`` and not ``converged``.
 
     Returns
     -------
     dict of numpy.ndarray
         ``amplitude`` (half peak-to-peak), ``first_harmonic``, ``mean``, ``periods``,
-        ``converged``, ``diverged``; equal bit for bit to ``steady_batch`` on the keys both
-        have (NaN amplitudes where diverged).
+        ``converged``, ``diverged``, ``stalled``; with ``stall=0`` equal bit for bit to
+        ``steady_batch`` (same ``control``) on the keys both have (NaN amplitudes where
+        diverged). The amplitude of a member that did not converge is that of its last
+        ``settle`` periods: not a steady amplitude (check ``converged``).
 
     """
-    opts = {**DEFAULTS, **settings}
+    opts = _opts(settings, control)
     cases = list(cases)
     for plant, ctrl in cases:
-        _check(plant, ctrl, 'continuous')
+        _check(plant, ctrl, control)
     out = np.full((N_OUT, len(cases)), np.nan)
     groups = {}
     for i, (plant, _) in enumerate(cases):
@@ -557,17 +717,18 @@ def batch_steady(cases, batch_size=32, **settings):
             sub = [cases[i] for i in part]
             P_rows = np.array([pack(p, c) for p, c in sub]).reshape(-1, N_P)
             state = BatchState([p.static_x for p, _ in sub], _cap(sub))
-            out[:, part] = _run_rows(P_rows, state, opts)
+            out[:, part] = _run_rows(P_rows, state, opts, MODES[control])
     return _result(out)
 
 
-def batch_sweep(cases, sigma, direction='up', batch_size=32, **settings):
+def batch_sweep(cases, sigma, direction='up', batch_size=32, control='continuous', **settings):
     """
     Continuation sweeps along the detuning for many ``(plant, ctrl)`` pairs at once.
 
     Each case is :func:`gear_ros.core.frequency_sweep` (``plant.sigma`` replaced by each value
     of ``sigma``; history, state and forcing phase carried from point to point; after a
-    divergence the rest of that case's sweep is NaN), computed with the batch kernel.
+    divergence the rest of that case's sweep is NaN), computed with the batch kernel
+    (``control`` and ``settings`` as :func:`batch_steady`).
 
     Returns
     -------
@@ -577,7 +738,7 @@ def batch_sweep(cases, sigma, direction='up', batch_size=32, **settings):
     """
     if direction not in ('up', 'down'):
         raise ValueError(f"direction must be 'up' or 'down', got {direction!r}")
-    opts = {**DEFAULTS, **settings}
+    opts = _opts(settings, control)
     cases = list(cases)
     sig = np.asarray(sigma, dtype=float)
     order = np.arange(sig.size) if direction == 'up' else np.arange(sig.size)[::-1]
@@ -587,7 +748,7 @@ def batch_sweep(cases, sigma, direction='up', batch_size=32, **settings):
     out[O_PERIODS] = 0.0
     groups = {}
     for i, (plant, ctrl) in enumerate(cases):
-        _check(plant, ctrl, 'continuous')
+        _check(plant, ctrl, control)
         groups.setdefault((plant.omega0, plant.dt), []).append(i)
     for idx in groups.values():
         for start in range(0, len(idx), batch_size):
@@ -603,11 +764,11 @@ def batch_sweep(cases, sigma, direction='up', batch_size=32, **settings):
                 rows = []
                 for m in live:
                     p = with_updates(sub[m][0], sigma=float(sig[j]))
-                    _check(p, sub[m][1], 'continuous')
+                    _check(p, sub[m][1], control)
                     rows.append(pack(p, sub[m][1], float(phi[m]), breakpoints=(n == 0)))
                 P_rows = np.array(rows).reshape(-1, N_P)
                 seg = state.take(live)
-                res = _run_rows(P_rows, seg, opts)
+                res = _run_rows(P_rows, seg, opts, MODES[control])
                 state.put(live, seg)
                 out[:, part[live], j] = res
                 alive[live] = res[O_DIV] != 1.0

@@ -105,10 +105,28 @@ def _put(D, Q, M, row, mask, n, i, fresh, y0, dy0, y1, dy1):
     q = Q_TAP + 5 * n
     s = Q[q, i]
     if s == 0.0:
-        D[(row + M[n, i]) & mask, n, i] = y1
+        D[i, n, (row + M[n, i]) & mask] = y1
     elif not fresh:
-        D[(row + M[n, i]) & mask, n, i] = (Q[q + 1, i] * y0 + Q[q + 2, i] * dy0
+        D[i, n, (row + M[n, i]) & mask] = (Q[q + 1, i] * y0 + Q[q + 2, i] * dy0
                                            + Q[q + 3, i] * y1 + Q[q + 4, i] * dy1)
+
+
+@njit(cache=True, inline='always')
+def _hermite4(H, Q, i, xo, vo, ao, x, v, a):
+    """
+    Continuous taps of member ``i`` on the interval from ``(xo, vo, ao)`` to ``(x, v, a)``.
+
+    ``history.tap_x`` / ``tap_v`` (x'' stored) operation for operation; a tap on the newest
+    sample itself (``s = 0``) is that sample.
+    """
+    for n in range(N_TAPS):
+        q = Q_TAP + 5 * n
+        if n % 2 == 0:
+            r = Q[q + 1, i] * xo + Q[q + 2, i] * vo + Q[q + 3, i] * x + Q[q + 4, i] * v
+            H[n, i] = x if Q[q, i] == 0.0 else r
+        else:
+            r = Q[q + 1, i] * vo + Q[q + 2, i] * ao + Q[q + 3, i] * v + Q[q + 4, i] * a
+            H[n, i] = v if Q[q, i] == 0.0 else r
 
 
 @njit(cache=True, inline='always')
@@ -140,6 +158,12 @@ def _split_step(P, bx, bv, ba, cnt, k, x, v):
     return _substep(P, bx, bv, ba, meta, t, s0, 1.0, xs, vs)
 
 
+@njit(cache=True, inline='never')
+def _split_member(P_rows, bx, bv, ba, cap, i, cnt, k, x, v):
+    """:func:`_split_step` for member ``i`` (a call kept out of the step loop's body)."""
+    return _split_step(as_tuple(P_rows[i]), bx[i, :cap], bv[i, :cap], ba[i, :cap], cnt, k, x, v)
+
+
 @njit(cache=True, inline='always')
 def _swap1(a, i, j):
     a[i], a[j] = a[j], a[i]
@@ -154,9 +178,9 @@ def _swap(i, j, Q, M, P_rows, D, bx, bv, ba, lanes, hi, lo, sums, perm):
         M[r, i], M[r, j] = M[r, j], M[r, i]
     for r in range(P_rows.shape[1]):
         P_rows[i, r], P_rows[j, r] = P_rows[j, r], P_rows[i, r]
-    for r in range(D.shape[0]):
-        for n in range(D.shape[1]):
-            D[r, n, i], D[r, n, j] = D[r, n, j], D[r, n, i]
+    for n in range(D.shape[1]):
+        for r in range(D.shape[2]):
+            D[i, n, r], D[j, n, r] = D[j, n, r], D[i, n, r]
     for r in range(bx.shape[1]):
         bx[i, r], bx[j, r] = bx[j, r], bx[i, r]
         bv[i, r], bv[j, r] = bv[j, r], bv[i, r]
@@ -204,16 +228,17 @@ def _stalled(hi, lo, i, p, R, stall, settle, tol, max_periods):
 
 
 @njit(cache=True)
-def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, shared,
+def _batch_to_steady(mode, cap, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, shared,
                      min_periods, max_periods, tol, settle, stall, out, perm):
     """
     Run every member to steady state (``dde._run_to_steady`` per member, in lock step).
 
     ``lanes`` rows: x, x' (newest sample), x, x', x'' (the one before), x' (the one before
     that), start-of-step delayed x, x' (continuous: the end lookups of the step before).
-    ``D[r, n, i]``: tap ``n`` of member ``i`` for the step ``r`` steps from now (ring, mask
-    ``cap - 1``), stored by :func:`_put` as soon as its interval is complete, so the steps read
-    contiguous rows and never the delay line. ``bx``, ``bv``, ``ba``: the delay line itself,
+    ``D[i, n, r]``: tap ``n`` of member ``i`` for the step ``r`` steps from now (a ring per
+    member and tap, mask ``cap - 1``), stored by :func:`_put` as soon as its interval is
+    complete: each member writes and reads its rings sequentially in time (a few cache lines in
+    use per member) and the steps never read the delay line. ``bx``, ``bv``, ``ba``: the delay line itself,
     kept only while a member still has a step to split at a breakpoint.
 
     Members finished (settled, diverged, out of periods, stalled) are swapped to the end of
@@ -223,7 +248,6 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
     xs, vs, xp, vp, ap, vpp, xde, vde = (lanes[0], lanes[1], lanes[2], lanes[3], lanes[4],
                                          lanes[5], lanes[6], lanes[7])
     B = xs.shape[0]
-    cap = D.shape[0]
     mask = cap - 1
     cont = mode == CONTINUOUS
     period = 2.0 * math.pi / omega
@@ -232,10 +256,10 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
     lo = np.empty((R, B))
     sums = np.zeros((R, 9, B))
     tsum = np.zeros((R, 6))
-    xn = np.empty(B)
-    vn = np.empty(B)
-    a1v = np.zeros(B)
     okv = np.empty(B, dtype=np.bool_)
+    A1 = np.zeros(B)
+    H = np.empty((N_TAPS, B))
+    W = np.empty((4, B))
     c1a = np.empty(B)
     c2a = np.empty(B)
     c4a = np.empty(B)
@@ -247,6 +271,7 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
     n_act = B
     k = 0.0
     ik = 0
+    c2s = 0.0
     c4s = 0.0
     s4s = 0.0
     phi0 = Q[Q_PHI, 0]
@@ -273,10 +298,6 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                 arg = omega * ((k + 1.0) * h) + phi0
                 c4s = math.cos(arg)
                 s4s = math.sin(arg)
-                for i in range(n_act):
-                    c2a[i] = c2s
-                    c4a[i] = c4s
-                    s4a[i] = s4s
             else:
                 for i in range(n_act):
                     ph = Q[Q_PHI, i]
@@ -285,27 +306,30 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                     c4a[i] = math.cos(arg)
                     s4a[i] = math.sin(arg)
             if cont:
-                # Stage 1: the start lookups are the end lookups of the step before.
+                # Stage 1 (contiguous per-member arrays: vectorised). The start lookups are the
+                # end lookups of the step before.
                 for i in range(n_act):
                     x = xs[i]
                     v = vs[i]
                     u1 = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
                              x if Q[Q_TAUD, i] == 0.0 else xde[i],
                              v if Q[Q_TAUV, i] == 0.0 else vde[i])
-                    a1v[i] = _accel(Q[Q_ETA, i], Q[Q_D1, i], Q[Q_D2, i], Q[Q_F0, i], Q[Q_F, i],
-                                    Q[Q_KF, i], c1a[i], x, v, u1)
-                if raw:
-                    for i in range(n_act):
-                        ba[i, nn[i] & mask] = a1v[i]
-                # The interval ending at the newest sample is complete (its x'' is known):
-                # every lookup that falls in it, for whichever later step, is fixed now.
+                    A1[i] = _accel(Q[Q_ETA, i], Q[Q_D1, i], Q[Q_D2, i], Q[Q_F0, i], Q[Q_F, i],
+                                   Q[Q_KF, i], c1a[i], x, v, u1)
+                # The interval ending at the newest sample is complete (its x'' known): every
+                # lookup falling in it, for whichever later step, is fixed now (vectorised).
+                for i in range(n_act):
+                    _hermite4(H, Q, i, xp[i], vp[i], ap[i], xs[i], vs[i], A1[i])
+                # ... and stored in the rings at the step it serves (a scatter: scalar).
                 for i in range(n_act):
                     fresh = nn[i] == 0
-                    _put(D, Q, M, row, mask, 0, i, fresh, xp[i], vp[i], xs[i], vs[i])
-                    _put(D, Q, M, row, mask, 1, i, fresh, vp[i], ap[i], vs[i], a1v[i])
-                    _put(D, Q, M, row, mask, 2, i, fresh, xp[i], vp[i], xs[i], vs[i])
-                    _put(D, Q, M, row, mask, 3, i, fresh, vp[i], ap[i], vs[i], a1v[i])
-                # Stages 2 to 4 and the new state (contiguous arrays only: vectorised).
+                    for n in range(N_TAPS):
+                        if Q[Q_TAP + 5 * n, i] == 0.0 or not fresh:
+                            D[i, n, (row + M[n, i]) & mask] = H[n, i]
+                if raw:
+                    for i in range(n_act):
+                        ba[i, nn[i] & mask] = A1[i]
+                # Stages 2 to 4 (contiguous arrays and one row of each ring: vectorised).
                 for i in range(n_act):
                     eta = Q[Q_ETA, i]
                     d1 = Q[Q_D1, i]
@@ -319,15 +343,15 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                     en = Q[Q_EN, i]
                     zd = Q[Q_TAUD, i] == 0.0
                     zv = Q[Q_TAUV, i] == 0.0
-                    c2 = c2a[i]
-                    c4 = c4a[i]
+                    c2 = c2s if shared else c2a[i]
+                    c4 = c4s if shared else c4a[i]
                     x = xs[i]
                     v = vs[i]
-                    a1 = a1v[i]
-                    xm = D[row, 0, i]
-                    vm = D[row, 1, i]
-                    xe = D[row, 2, i]
-                    ve = D[row, 3, i]
+                    a1 = A1[i]
+                    xm = D[i, 0, row]
+                    vm = D[i, 1, row]
+                    xe = D[i, 2, row]
+                    ve = D[i, 3, row]
                     x2 = x + 0.5 * h * v
                     v2 = v + 0.5 * h * a1
                     u2 = _fb(en, g1, g2, umax, x2 if zd else xm, v2 if zv else vm)
@@ -340,33 +364,24 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                     v4 = v + h * a3
                     u4 = _fb(en, g1, g2, umax, x4 if zd else xe, v4 if zv else ve)
                     a4 = _accel(eta, d1, d2, f0, f, kf, c4, x4, v4, u4)
-                    xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-                    vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-                    xde[i] = xe
-                    vde[i] = ve
-                if split_any_hi > t:
+                    W[0, i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                    W[1, i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                    W[2, i] = xe
+                    W[3, i] = ve
+                if raw:
                     for i in range(n_act):
                         if _needs_split(Q[Q_BLO, i], Q[Q_BHI, i], P_rows[i, BMID], t, h):
-                            P = as_tuple(P_rows[i])
-                            xnew, vnew = _split_step(P, bx[i, :cap], bv[i, :cap],
-                                                     ba[i, :cap], nn[i] + 1, k, xs[i], vs[i])
-                            xn[i] = xnew
-                            vn[i] = vnew
+                            xnew, vnew = _split_member(P_rows, bx, bv, ba, cap, i, nn[i] + 1, k,
+                                                       xs[i], vs[i])
+                            W[0, i] = xnew
+                            W[1, i] = vnew
+                for i in range(n_act):
+                    xde[i] = W[2, i]
+                    vde[i] = W[3, i]
             else:
                 # Sampled: the force from the step-start lookups, held over the step. x'' is
                 # not stored: x' lookups take three-point slopes (history.tap_v), known once
                 # the interval's end sample exists.
-                for i in range(n_act):
-                    fresh = nn[i] == 0
-                    x = xs[i]
-                    v = vs[i]
-                    _put(D, Q, M, row, mask, 0, i, fresh, xp[i], vp[i], x, v)
-                    if nn[i] >= 2:
-                        a0, a1 = slopes3(h, h, vpp[i], vp[i], v)
-                    else:
-                        a0 = (v - vp[i]) / h
-                        a1 = a0
-                    _put(D, Q, M, row, mask, 1, i, fresh, vp[i], a0, v, a1)
                 for i in range(n_act):
                     eta = Q[Q_ETA, i]
                     d1 = Q[Q_D1, i]
@@ -375,13 +390,21 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                     f = Q[Q_F, i]
                     kf = Q[Q_KF, i]
                     c1 = c1a[i]
-                    c2 = c2a[i]
-                    c4 = c4a[i]
+                    c2 = c2s if shared else c2a[i]
+                    c4 = c4s if shared else c4a[i]
                     x = xs[i]
                     v = vs[i]
+                    fresh = nn[i] == 0
+                    _put(D, Q, M, row, mask, 0, i, fresh, xp[i], vp[i], x, v)
+                    if nn[i] >= 2:
+                        s0, s1 = slopes3(h, h, vpp[i], vp[i], v)
+                    else:
+                        s0 = (v - vp[i]) / h
+                        s1 = s0
+                    _put(D, Q, M, row, mask, 1, i, fresh, vp[i], s0, v, s1)
                     u = _fb(Q[Q_EN, i], Q[Q_G1, i], Q[Q_G2, i], Q[Q_UMAX, i],
-                            x if Q[Q_TAUD, i] == 0.0 else D[row, 0, i],
-                            v if Q[Q_TAUV, i] == 0.0 else D[row, 1, i])
+                            x if Q[Q_TAUD, i] == 0.0 else D[i, 0, row],
+                            v if Q[Q_TAUV, i] == 0.0 else D[i, 1, row])
                     a1 = _accel(eta, d1, d2, f0, f, kf, c1, x, v, u)
                     x2 = x + 0.5 * h * v
                     v2 = v + 0.5 * h * a1
@@ -392,36 +415,37 @@ def _batch_to_steady(mode, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h, sha
                     x4 = x + h * v3
                     v4 = v + h * a3
                     a4 = _accel(eta, d1, d2, f0, f, kf, c4, x4, v4, u)
-                    xn[i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-                    vn[i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            # Accept the step (contiguous: vectorised).
+                    W[0, i] = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                    W[1, i] = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                    A1[i] = a1
+            # Accept the step.
             for i in range(n_act):
-                xnew = xn[i]
-                vnew = vn[i]
+                xnew = W[0, i]
+                vnew = W[1, i]
+                c4 = c4s if shared else c4a[i]
                 ok = math.isfinite(xnew) and math.isfinite(vnew) and abs(xnew) <= Q[Q_XLIM, i]
                 okv[i] = ok
-                c4 = c4a[i]
-                s4 = s4a[i]
-                vpp[i] = vp[i] if ok else vpp[i]
-                xp[i] = xs[i] if ok else xp[i]
-                vp[i] = vs[i] if ok else vp[i]
-                ap[i] = a1v[i] if ok else ap[i]
-                xs[i] = xnew if ok else xs[i]
-                vs[i] = vnew if ok else vs[i]
-                nn[i] += 1 if ok else 0
-                hi[slot, i] = xnew if (ok and xnew > hi[slot, i]) else hi[slot, i]
-                lo[slot, i] = xnew if (ok and xnew < lo[slot, i]) else lo[slot, i]
-                xw = xnew if ok else 0.0
-                sums[slot, 6, i] += xw
-                sums[slot, 7, i] += xw * c4
-                sums[slot, 8, i] += xw * s4
-                c1a[i] = c4
-            if raw:
-                for i in range(n_act):
-                    if okv[i]:
+                if ok:
+                    vpp[i] = vp[i]
+                    xp[i] = xs[i]
+                    vp[i] = vs[i]
+                    ap[i] = A1[i]
+                    xs[i] = xnew
+                    vs[i] = vnew
+                    nn[i] += 1
+                    if raw:
                         r = nn[i] & mask
-                        bx[i, r] = xs[i]
-                        bv[i, r] = vs[i]
+                        bx[i, r] = xnew
+                        bv[i, r] = vnew
+                    if xnew > hi[slot, i]:
+                        hi[slot, i] = xnew
+                    if xnew < lo[slot, i]:
+                        lo[slot, i] = xnew
+                    s4 = s4s if shared else s4a[i]
+                    sums[slot, 6, i] += xnew
+                    sums[slot, 7, i] += xnew * c4
+                    sums[slot, 8, i] += xnew * s4
+                c1a[i] = c4
             # Sums of the fit's basis: once for the batch when it shares the phase.
             if shared:
                 tsum[slot, 0] += 1.0
@@ -541,7 +565,7 @@ class BatchState:
         self.lanes = np.zeros((8, n))
         self.lanes[L_X] = x0
         self.n = np.zeros(n, dtype=np.int64)
-        self.D = np.full((cap, N_TAPS, n), np.nan)
+        self.D = np.full((n, N_TAPS, cap), np.nan)
         # Rows of cap samples (a power of two), padded so that the members' rows, and the
         # three arrays, start in different cache sets.
         self.bx = np.zeros((n, cap + 8))
@@ -549,7 +573,7 @@ class BatchState:
         self.ba = np.full((n, cap + 40), np.nan)
         self.bx[:, 0] = x0
 
-    _MEMBER_AXIS = {'lanes': 1, 'n': 0, 'D': 2, 'bx': 0, 'bv': 0, 'ba': 0}
+    _MEMBER_AXIS = {'lanes': 1, 'n': 0, 'D': 0, 'bx': 0, 'bv': 0, 'ba': 0}
 
     def take(self, idx):
         """Return the members ``idx`` as a new state (copies)."""
@@ -578,12 +602,12 @@ def _start_lookups(state, Q, M, mode):
     fresh = np.flatnonzero(state.n == 0)
     x0 = state.lanes[L_X, fresh]
     v0 = state.lanes[L_V, fresh]
-    state.D[:, :, fresh] = np.nan
+    state.D[fresh] = np.nan
     for n in range(N_TAPS):
         first = M[n, fresh] + (Q[Q_TAP + 5 * n, fresh] != 0.0)
         value = x0 if n % 2 == 0 else v0
         for col, count, val in zip(fresh, first, value):
-            state.D[:count, n, col] = val
+            state.D[col, n, :count] = val
     state.lanes[L_XDE, fresh] = x0
     state.lanes[L_VDE, fresh] = v0
 
@@ -607,13 +631,15 @@ def _run_rows(P_rows, state, opts, mode=CONTINUOUS):
     _start_lookups(state, Q, M, mode)
     cap = state.cap
     mask = cap - 1
-    # Each member's ring as seen from its current step (row 0 = now), contiguous for the kernel.
-    rows = (np.arange(cap)[:, None] + state.n[None, :]) & mask
-    cols = np.arange(n)[None, :]
-    D = np.ascontiguousarray(state.D[rows, :, cols].transpose(0, 2, 1))
+    # Each member's ring as seen from its current step (entry 0 = now).
+    rows = (np.arange(cap)[None, :] + state.n[:, None]) & mask
+    cols = np.arange(n)[:, None]
+    # Rows padded by a cache line: the members' and taps' rings start in different cache sets.
+    D = np.empty((n, N_TAPS, cap + 8))
+    D[:, :, :cap] = state.D[cols, :, rows].transpose(0, 2, 1)
     perm = np.arange(n, dtype=np.int64)
     lanes = np.ascontiguousarray(state.lanes)
-    _batch_to_steady(mode, P_rows, Q, M, D, state.bx, state.bv, state.ba, lanes, state.n, omega,
+    _batch_to_steady(mode, cap, P_rows, Q, M, D, state.bx, state.bv, state.ba, lanes, state.n, omega,
                      h, shared, int(opts['min_periods']), int(opts['max_periods']),
                      float(opts['tol']), int(opts['settle']), int(opts.get('stall', 0)), out,
                      perm)
@@ -624,8 +650,7 @@ def _run_rows(P_rows, state, opts, mode=CONTINUOUS):
     for name in ('bx', 'bv', 'ba'):
         arr = getattr(state, name)
         arr[...] = arr[inv]
-    D = D[:, :, inv]
-    state.D[rows, :, cols] = D.transpose(0, 2, 1)
+    state.D[cols, :, rows] = D[inv, :, :cap].transpose(0, 2, 1)
     return out
 
 

@@ -12,7 +12,8 @@ import numpy as np
 NAME = 'map'
 HELP = ('parameter map of the steady response over 1-3 axes (Zarr store with resume, PNG '
         'heatmap, JSON summary), on every core or a Dask cluster')
-PLOTTED = ('amplitude', 'first_harmonic', 'reduction', 'periods', 'response_class')
+PLOTTED = ('amplitude', 'first_harmonic', 'reduction', 'periods', 'response_class',
+           'amplitude_last', 'rightmost_root', 'max_multiplier')
 
 
 def add_arguments(parser):
@@ -42,6 +43,19 @@ def add_arguments(parser):
                              'settled (default 1e-5)')
     parser.add_argument('--settle', type=positive_int, default=4,
                         help='consecutive settled periods (default 4)')
+    parser.add_argument('--stall', type=int, default=30, metavar='PERIODS',
+                        help='stop a point whose per-period amplitude change, judged over the '
+                             'last PERIODS periods, does not contract fast enough to settle '
+                             'within --max-periods (class 3, no steady amplitude); 0 = off '
+                             '(default 30)')
+    parser.add_argument('--control', choices=('continuous', 'sampled'), default='continuous',
+                        help='control law: the ideal delayed feedback or the sampled one (zero'
+                             '-order hold per step, what the ROS loop does)')
+    parser.add_argument('--quantities', default='', metavar='NAME[,NAME]',
+                        help='extra quantities: rightmost_root (rightmost characteristic root '
+                             'of the equilibrium; the PNG then draws the stability boundary), '
+                             'max_multiplier (largest Floquet multiplier of each settled orbit;'
+                             ' slow: tens of ms a point)')
     parser.add_argument('--plot-quantity', choices=PLOTTED, default=None,
                         help='heatmap quantity (default: reduction when a controller parameter'
                              ' is an axis, else amplitude)')
@@ -58,12 +72,14 @@ def build_spec(args):
         raise UsageError(f'--tol must be positive, got {args.tol}')
     if args.min_periods > args.max_periods:
         raise UsageError('--min-periods must not exceed --max-periods')
+    extras = tuple(q.strip() for q in args.quantities.split(',') if q.strip())
     plant, ctrl = resolve(args)
     try:
         axes = [parse_axis(text) for text in args.vary]
         return MapSpec.build(plant, ctrl, axes, direction=args.direction,
-                             task_points=args.task_points, min_periods=args.min_periods,
-                             max_periods=args.max_periods, tol=args.tol, settle=args.settle)
+                             task_points=args.task_points, control=args.control, extras=extras,
+                             min_periods=args.min_periods, max_periods=args.max_periods,
+                             tol=args.tol, settle=args.settle, stall=args.stall)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -91,7 +107,11 @@ def plot_map(spec, data, path, quantity):
     label = {'amplitude': 'half peak-to-peak amplitude', 'first_harmonic':
              'first-harmonic amplitude', 'reduction': 'reduction vs no control (1 - A/A0)',
              'periods': 'forcing periods run', 'response_class':
-             'class: 0 periodic, 1 not settled, 2 diverged'}[quantity]
+             'class: 0 periodic, 1 not settled, 2 diverged, 3 not settling',
+             'amplitude_last': 'half peak-to-peak of the last periods run (any class)',
+             'rightmost_root': 'Re of the rightmost root (equilibrium)',
+             'max_multiplier': 'largest Floquet multiplier |mu|'}[quantity]
+
     if len(names) == 1:
         fig, ax = plt.subplots(figsize=(7, 4))
         ax.plot(values[0], data[quantity], '.-')
@@ -123,11 +143,18 @@ def plot_map(spec, data, path, quantity):
                 if np.any(red > 0) and np.any(red < 0):
                     ax.contour(xv, yv, np.where(np.isfinite(red), red, np.nan), levels=[0.0],
                                colors='k', linewidths=1.0, linestyles='--')
+                if 'rightmost_root' in data:
+                    root = data['rightmost_root'][s]
+                    if np.nanmax(root) > 0.0 > np.nanmin(root):
+                        ax.contour(xv, yv, root, levels=[0.0], colors='magenta',
+                                   linewidths=2.0)
             ax.set_xlabel(names[-1])
             ax.set_ylabel(names[-2])
             title = f'{names[0]} = {values[0][s[0]]:.4g}' if s else ''
             ax.set_title(title + ('  ' if title else '')
-                         + 'red: diverged boundary, dashed: reduction 0')
+                         + 'red: diverged, dashed: reduction 0'
+                         + (', magenta: stability boundary (roots)' if 'rightmost_root' in data
+                            else ''), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -138,6 +165,10 @@ def run(args):
     from gear_ros.core import maps
     spec = build_spec(args)
     scheduler = _scheduler(args.scheduler)
+    quantity = args.plot_quantity or (
+        'reduction' if set(spec.names) & maps._CTRL_FIELDS else 'amplitude')
+    if quantity not in spec.quantities:
+        raise UsageError(f'--plot-quantity {quantity} is not computed: add it to --quantities')
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f'--out must be a folder, got the file {args.out}')
     args.out.mkdir(parents=True, exist_ok=True)
@@ -158,8 +189,6 @@ def run(args):
         bar.close()
     elapsed = time.perf_counter() - t0
     data = store.read()
-    quantity = args.plot_quantity or (
-        'reduction' if set(spec.names) & maps._CTRL_FIELDS else 'amplitude')
     plot_map(spec, data, args.out / 'map.png', quantity)
     info = maps.summary(store)
     info.update({'store': str(store_path), 'tasks_computed_now': todo, 'seconds': elapsed,
@@ -170,5 +199,7 @@ def run(args):
     print(f'map {" x ".join(map(str, spec.shape))} ({", ".join(spec.names)}): '
           f'{todo} of {total} tasks computed in {elapsed:.1f} s; amplitude '
           f'{amp.get("min", float("nan")):.4g}..{amp.get("max", float("nan")):.4g}; '
-          f'{info["classes"][maps.CLASSES[2]]} diverged; wrote {args.out}')
+          f'{info["classes"][maps.CLASSES[2]]} diverged, '
+          f'{info["classes"][maps.CLASSES[1]] + info["classes"][maps.CLASSES[3]]} not settled '
+          f'(no steady amplitude); wrote {args.out}')
     return 0

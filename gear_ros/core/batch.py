@@ -654,11 +654,12 @@ def _run_rows(P_rows, state, opts, mode=CONTINUOUS):
     return out
 
 
-def first_harmonic(out):
+def harmonic_fit(out):
     """
-    First-harmonic amplitude per member from the kernel's window sums (NaN where none).
+    Least-squares ``x ~ m + a cos(th) + b sin(th)`` per member from the kernel's window sums.
 
-    Solves the normal equations of ``x ~ m + a c + b s`` over the settled window.
+    ``th = w t + phi`` is the forcing phase. Returns ``(m, a, b)`` arrays (NaN where the window
+    has no sums, e.g. after a divergence).
     """
     s = out[O_SUMS:O_SUMS + 9].T
     n, sc, ss, scc, sss, scs, sx, sxc, sxs = s.T
@@ -666,20 +667,28 @@ def first_harmonic(out):
                   np.stack([ss, scs, sss], -1)], -2)
     rhs = np.stack([sx, sxc, sxs], -1)
     good = np.all(np.isfinite(s), axis=1) & (n > 3)
-    amp = np.full(s.shape[0], np.nan)
+    coef = np.full((s.shape[0], 3), np.nan)
     if np.any(good):
-        coef = np.linalg.solve(A[good], rhs[good][..., None])[..., 0]
-        amp[good] = np.hypot(coef[:, 1], coef[:, 2])
-    return amp
+        coef[good] = np.linalg.solve(A[good], rhs[good][..., None])[..., 0]
+    return coef[:, 0], coef[:, 1], coef[:, 2]
+
+
+def first_harmonic(out):
+    """First-harmonic amplitude ``hypot(a, b)`` per member (see :func:`harmonic_fit`)."""
+    _, a, b = harmonic_fit(out)
+    return np.hypot(a, b)
 
 
 def _result(out):
     diverged = out[O_DIV] == 1.0
+    m, a, b = harmonic_fit(out)
+    nan = np.where(diverged, np.nan, 0.0)
     return {'amplitude': np.where(diverged, np.nan, out[O_AMP]),
-            'first_harmonic': np.where(diverged, np.nan, first_harmonic(out)),
+            'first_harmonic': np.hypot(a, b) + nan,
             'mean': np.where(diverged, np.nan, out[O_MEAN]),
             'periods': out[O_PERIODS].astype(int), 'converged': out[O_CONV] == 1.0,
-            'diverged': diverged, 'stalled': out[O_STALL] == 1.0}
+            'diverged': diverged, 'stalled': out[O_STALL] == 1.0,
+            'fit_mean': m + nan, 'fit_cos': a + nan, 'fit_sin': b + nan}
 
 
 def _cap(cases):
@@ -803,4 +812,4 @@ def batch_sweep(cases, sigma, direction='up', batch_size=32, control='continuous
     return {k: v.reshape(len(cases), sig.size) for k, v in _result(flat).items()}
 
 
-__all__ = ['BatchState', 'batch_steady', 'batch_sweep', 'first_harmonic']
+__all__ = ['BatchState', 'batch_steady', 'batch_sweep', 'first_harmonic', 'harmonic_fit']

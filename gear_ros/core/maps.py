@@ -13,7 +13,19 @@ process or machine computed it, nor on the order.
 Quantities per grid point: half peak-to-peak ``amplitude``, ``first_harmonic``, ``mean``,
 ``periods``, ``converged``, ``diverged``, ``response_class`` (:data:`CLASSES`) and
 ``reduction = 1 - amplitude / amplitude_ref``, where the reference is the same point with the
-feedback off (``enabled = False``: no control), continued along ``sigma`` the same way.
+feedback off (``enabled = False``: no control), continued along ``sigma`` the same way. The
+steady quantities are NaN where the point did not settle (class 1 or 3): ``amplitude_last``
+keeps the half peak-to-peak of the last ``settle`` periods run, whatever the class. Optional
+(:data:`EXTRAS`): ``rightmost_root``, the real part of the rightmost characteristic root of the
+feedback-shifted equilibrium (:func:`gear_ros.core.stability.batch_roots`; negative: the
+equilibrium is stable), and ``max_multiplier``, the largest Floquet multiplier modulus of the
+periodic orbit at a settled point (:mod:`gear_ros.core.floquet`, the orbit's Newton started
+from the map's own first-harmonic fit; NaN where the point did not settle or no orbit was
+found).
+
+Settling (``stall``, default 30 periods): a point whose per-period amplitude change does not
+contract fast enough to settle within ``max_periods`` (judged over the last ``stall`` periods,
+:func:`gear_ros.core.batch._stalled`) is stopped and given class 3, not a steady amplitude.
 
 The Zarr store (:class:`MapStore`, zarr imported lazily) has one array per quantity, chunked
 task by task, and a ``done`` array with one element per task, written after the task's data: a
@@ -33,11 +45,16 @@ import numpy as np
 MAX_POINTS = 10 ** 7
 MAX_AXES = 3
 TASK_POINTS = 128
-CLASSES = {0: 'periodic (settled)', 1: 'not settled within max_periods', 2: 'diverged'}
-FLOAT_QUANTITIES = ('amplitude', 'first_harmonic', 'mean', 'reduction', 'amplitude_ref')
+CLASSES = {0: 'periodic (settled)', 1: 'not settled within max_periods', 2: 'diverged',
+           3: 'not settling (stopped early: the amplitude does not contract fast enough)'}
+FLOAT_QUANTITIES = ('amplitude', 'first_harmonic', 'mean', 'reduction', 'amplitude_ref',
+                    'amplitude_last')
 QUANTITIES = FLOAT_QUANTITIES + ('periods', 'converged', 'diverged', 'response_class')
+EXTRAS = ('rightmost_root', 'max_multiplier')
+MAP_DEFAULTS = {**DEFAULTS, 'stall': 30}
+CONTROLS = ('continuous', 'sampled')
 _DTYPES = {'periods': 'int32', 'converged': 'bool', 'diverged': 'bool', 'response_class': 'int8'}
-FORMAT = 1
+FORMAT = 2
 _PLANT_FIELDS = {f.name for f in fields(PlantParams)}
 _CTRL_FIELDS = {f.name for f in fields(ControllerParams)}
 
@@ -92,15 +109,21 @@ class MapSpec:
         ``'up'`` or ``'down'``: the order in which ``sigma`` is continued.
     task_points : int
         Grid points per task, not counting the ``sigma`` axis (which a task holds whole).
+    control : str
+        ``'continuous'`` or ``'sampled'`` control law.
+    extras : tuple of str
+        Optional quantities from :data:`EXTRAS`.
 
     """
 
     plant: PlantParams
     ctrl: ControllerParams
     axes: tuple
-    settings: tuple = tuple(sorted(DEFAULTS.items()))
+    settings: tuple = tuple(sorted(MAP_DEFAULTS.items()))
     direction: str = 'up'
     task_points: int = TASK_POINTS
+    control: str = 'continuous'
+    extras: tuple = ()
 
     def __post_init__(self):
         """Check the axes, the size and every grid point's parameters."""
@@ -121,6 +144,16 @@ class MapSpec:
                              f'{MAX_POINTS} (10^7)')
         if self.task_points < 1:
             raise ValueError('task_points must be at least 1')
+        if self.control not in CONTROLS:
+            raise ValueError(f'control must be one of {", ".join(CONTROLS)}, got '
+                             f'{self.control!r}')
+        bad = [e for e in self.extras if e not in EXTRAS]
+        if bad or len(set(self.extras)) != len(self.extras):
+            raise ValueError(f'extra quantities must be distinct names from '
+                             f'{", ".join(EXTRAS)}, got {", ".join(self.extras)}')
+        stall = dict(self.settings).get('stall', 0)
+        if stall and stall < 5:
+            raise ValueError(f'stall must be 0 (off) or at least 5 periods, got {stall}')
         from gear_ros.core.params import validate_controller, validate_plant
         for name, values in self.axes:               # bounds of every value, one at a time
             for value in (min(values), max(values)):
@@ -130,14 +163,21 @@ class MapSpec:
                     raise ValueError(f'{name}={value:g}: ' + '; '.join(errors))
 
     @classmethod
-    def build(cls, plant, ctrl, axes, direction='up', task_points=TASK_POINTS, **settings):
+    def build(cls, plant, ctrl, axes, direction='up', task_points=TASK_POINTS,
+              control='continuous', extras=(), **settings):
         """Return a spec from ``axes`` as ``[(name, values), ...]`` and settings keywords."""
-        unknown = sorted(set(settings) - set(DEFAULTS))
+        unknown = sorted(set(settings) - set(MAP_DEFAULTS))
         if unknown:
             raise ValueError(f'unknown setting(s) {", ".join(unknown)}')
-        opts = {**DEFAULTS, **settings}
+        opts = {**MAP_DEFAULTS, **settings}
         axes = tuple((str(n), tuple(float(v) for v in np.ravel(vals))) for n, vals in axes)
-        return cls(plant, ctrl, axes, tuple(sorted(opts.items())), direction, int(task_points))
+        return cls(plant, ctrl, axes, tuple(sorted(opts.items())), direction, int(task_points),
+                   str(control), tuple(str(e) for e in extras))
+
+    @property
+    def quantities(self):
+        """Return the names of the stored quantities (:data:`QUANTITIES` and the extras)."""
+        return QUANTITIES + self.extras
 
     @property
     def names(self):
@@ -196,7 +236,8 @@ class MapSpec:
         return {'format': FORMAT, 'axes': [{'name': n, 'values': list(v)} for n, v in self.axes],
                 'plant': asdict(self.plant), 'controller': asdict(self.ctrl),
                 'settings': dict(self.settings), 'direction': self.direction,
-                'chunks': list(self.chunks)}
+                'chunks': list(self.chunks), 'control': self.control,
+                'extras': list(self.extras)}
 
     def to_json(self):
         """Return the spec as a JSON string (what tasks ship to workers)."""
@@ -208,7 +249,8 @@ class MapSpec:
         d = json.loads(text)
         return cls(PlantParams(**d['plant']), ControllerParams(**d['controller']),
                    tuple((a['name'], tuple(a['values'])) for a in d['axes']),
-                   tuple(sorted(d['settings'].items())), d['direction'], d['task_points'])
+                   tuple(sorted(d['settings'].items())), d['direction'], d['task_points'],
+                   d['control'], tuple(d['extras']))
 
 
 def compute_task(spec, task):
@@ -247,31 +289,82 @@ def compute_task(spec, task):
         ref_of.append(refs.setdefault(plant, len(refs)))
     ref_ctrl = ControllerParams(g1=0.0, g2=0.0, enabled=False, max_delay_T=spec.ctrl.max_delay_T)
     all_cases = cases + [(plant, ref_ctrl) for plant in refs]
+    sigmas = [None]
     if s_ax is None:
-        res = batch_steady(all_cases, **opts)
+        res = batch_steady(all_cases, control=spec.control, **opts)
         res = {k: v[:, None] for k, v in res.items()}
     else:
-        res = batch_sweep(all_cases, sub_axes[s_ax][1], spec.direction, **opts)
+        sigmas = sub_axes[s_ax][1]
+        res = batch_sweep(all_cases, sigmas, spec.direction, control=spec.control, **opts)
     n = len(cases)
-    ref_idx = n + np.asarray(ref_of, dtype=int)
+    settled = res['converged']
     out = {k: v[:n] for k, v in res.items()}
-    out['amplitude_ref'] = res['amplitude'][ref_idx]
+    out['amplitude_last'] = out['amplitude']
+    for name in ('amplitude', 'first_harmonic', 'mean'):
+        out[name] = np.where(settled[:n], out[name], np.nan)
+    ref_idx = n + np.asarray(ref_of, dtype=int)
+    out['amplitude_ref'] = np.where(settled[ref_idx], res['amplitude'][ref_idx], np.nan)
     with np.errstate(divide='ignore', invalid='ignore'):
         out['reduction'] = 1.0 - out['amplitude'] / out['amplitude_ref']
-    out['response_class'] = np.where(out['diverged'], 2, np.where(out['converged'], 0, 1))
+    out['response_class'] = np.select([out['diverged'], out['converged'], out['stalled']],
+                                      [2, 0, 3], 1)
+    if 'rightmost_root' in spec.extras:
+        out['rightmost_root'] = np.repeat(_rightmost(cases)[:, None], len(sigmas), axis=1)
+    if 'max_multiplier' in spec.extras:
+        out['max_multiplier'] = _max_multiplier(cases, sigmas, out)
     # Rows are the non-sigma points in C order, columns sigma: back to the task's grid order.
     order = other + ([s_ax] if s_ax is not None else [])
     inner = tuple(sub_shape[i] for i in other)
     if s_ax is not None:
         inner += (sub_shape[s_ax],)
     result = {}
-    for name in QUANTITIES:
+    for name in spec.quantities:
         arr = np.asarray(out[name]).reshape(inner if s_ax is not None else inner + (1,))
         if s_ax is None:
             arr = arr[..., 0]
         arr = np.transpose(arr, np.argsort(order)) if s_ax is not None else arr
         result[name] = arr.astype(_DTYPES.get(name, 'float64'))
     return result
+
+
+def _rightmost(cases):
+    """Real part of the rightmost characteristic root per case (grouped by plant)."""
+    from gear_ros.core.stability import batch_roots
+    out = np.full(len(cases), np.nan)
+    groups = {}
+    for i, (plant, ctrl) in enumerate(cases):
+        groups.setdefault((plant, ctrl.enabled), []).append(i)
+    for (plant, enabled), idx in groups.items():
+        ctrls = [cases[i][1] for i in idx]
+        updates = {name: np.array([getattr(c, name) for c in ctrls])
+                   for name in ('g1', 'g2', 'tau_d_T', 'tau_v_T')}
+        if not enabled:
+            updates = {k: v for k, v in updates.items() if k.startswith('tau')}
+        out[idx] = batch_roots(plant, ctrls[0], len(idx), updates).abscissa
+    return out
+
+
+def _max_multiplier(cases, sigmas, out):
+    """
+    Largest Floquet multiplier modulus at each settled point (NaN elsewhere).
+
+    The orbit's Newton iteration starts from the map's fit ``m + a cos th + b sin th`` of the
+    settled window (``th = w t``, the forcing phase), so no extra simulation is run.
+    """
+    from gear_ros.core.floquet import multipliers, periodic_orbit
+    res = np.full((len(cases), len(sigmas)), np.nan)
+    for i, (plant, ctrl) in enumerate(cases):
+        for j, sigma in enumerate(sigmas):
+            if not out['converged'][i, j]:
+                continue
+            p = plant if sigma is None else with_updates(plant, sigma=float(sigma))
+            m, a, b = (float(out[k][i, j]) for k in ('fit_mean', 'fit_cos', 'fit_sin'))
+            w = p.omega
+            orbit = periodic_orbit(p, ctrl, x_guess=lambda t: m + a * np.cos(w * t)
+                                   + b * np.sin(w * t))
+            if orbit.converged:
+                res[i, j] = multipliers(p, ctrl, orbit=orbit).radius
+    return res
 
 
 class MapMismatch(ValueError):
@@ -299,7 +392,7 @@ class MapStore:
                 raise MapMismatch(f'{self.path} holds a different map (differs in: '
                                   f'{", ".join(diff)}); use another --out or delete it')
         else:
-            for name in QUANTITIES:
+            for name in spec.quantities:
                 dtype = _DTYPES.get(name, 'float64')
                 fill = math.nan if dtype == 'float64' else (False if dtype == 'bool' else 0)
                 group.create_array(name, shape=spec.shape, chunks=spec.chunks, dtype=dtype,
@@ -326,13 +419,13 @@ class MapStore:
     def write(self, task, result):
         """Store one task's result; the ``done`` flag goes last (a crash leaves it unset)."""
         sl = self.spec.slices(task)
-        for name in QUANTITIES:
+        for name in self.spec.quantities:
             self.group[name][sl] = result[name]
         self.group['done'][tuple(slice(t, t + 1) for t in task)] = True
 
     def read(self):
         """Return every quantity as a numpy array (NaN / fill where not computed)."""
-        return {name: np.asarray(self.group[name][...]) for name in QUANTITIES}
+        return {name: np.asarray(self.group[name][...]) for name in self.spec.quantities}
 
 
 def warm_up():
@@ -340,8 +433,10 @@ def warm_up():
     from gear_ros.core.batch import batch_steady, batch_sweep
     plant = PlantParams()
     ctrl = ControllerParams()
-    batch_steady([(plant, ctrl)], min_periods=1, max_periods=1, settle=1)
-    batch_sweep([(plant, ctrl)], [0.0, 0.01], min_periods=1, max_periods=1, settle=1)
+    for control in CONTROLS:
+        batch_steady([(plant, ctrl)], control=control, min_periods=1, max_periods=1, settle=1)
+        batch_sweep([(plant, ctrl)], [0.0, 0.01], control=control, min_periods=1,
+                    max_periods=1, settle=1)
 
 
 def _local_init():
@@ -497,7 +592,7 @@ def summary(store):
         idx = np.unravel_index(flat, spec.shape)
         return {n: float(spec.axes[a][1][i]) for a, (n, i) in enumerate(zip(spec.names, idx))}
 
-    for name in ('amplitude', 'first_harmonic', 'reduction'):
+    for name in ('amplitude', 'first_harmonic', 'reduction') + spec.extras:
         v = data[name]
         if np.any(np.isfinite(v)):
             lo, hi = int(np.nanargmin(v)), int(np.nanargmax(v))
@@ -506,5 +601,6 @@ def summary(store):
     return out
 
 
-__all__ = ['CLASSES', 'MAX_POINTS', 'MapMismatch', 'MapSpec', 'MapStore', 'QUANTITIES',
+__all__ = ['CLASSES', 'CONTROLS', 'EXTRAS', 'MAP_DEFAULTS', 'MAX_POINTS', 'MapMismatch',
+           'MapSpec', 'MapStore', 'QUANTITIES',
            'compute_task', 'local_cluster', 'parse_axis', 'run_map', 'summary', 'warm_up']

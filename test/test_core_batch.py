@@ -109,3 +109,57 @@ def test_core_does_not_import_dask_or_zarr():
                          timeout=300)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ''
+
+
+def test_sampled_law_equals_the_single_run_kernel_bit_for_bit():
+    cases = _cases()
+    ref = steady_batch(cases, control='sampled', **SHORT)
+    got = batch_steady(cases, batch_size=5, control='sampled', **SHORT)
+    cont = steady_batch(cases[:3], **SHORT)
+    assert not _same(ref['amplitude'][:3], cont['amplitude'])     # another law, other numbers
+    assert ref['diverged'].any()
+    for key in ('amplitude', 'mean', 'periods', 'converged', 'diverged'):
+        assert _same(got[key], ref[key]), key
+
+
+def test_sampled_sweep_equals_frequency_sweep_bit_for_bit():
+    plant, ctrl = load_scenario('baseline')
+    cases = [(plant, ctrl), (plant, with_updates(ctrl, g1=0.3, tau_d_T=0.0, tau_v_T=0.3)),
+             (with_updates(plant, f=0.35), with_updates(ctrl, g2=-0.2, tau_v_T=0.0011))]
+    sigma = np.array([-0.1, 0.0, 0.08])
+    got = batch_sweep(cases, sigma, 'down', control='sampled', **SHORT)
+    for i, (p, c) in enumerate(cases):
+        ref = frequency_sweep(p, c, sigma, 'down', control='sampled', **SHORT)
+        assert _same(got['amplitude'][i], ref.amplitude), i
+        assert _same(got['mean'][i], ref.mean), i
+        assert np.array_equal(got['converged'][i], ref.converged), i
+
+
+def _stall_cases():
+    plant, ctrl = load_scenario('baseline')
+    return [(plant, with_updates(ctrl, g1=g, tau_d_T=td))
+            for g in (-0.4, -0.2, 0.0, 0.2, 0.4) for td in (0.1, 0.25, 0.5, 0.75, 1.0)]
+
+
+def test_stall_stops_only_points_that_would_not_settle_and_changes_no_other():
+    cases = _stall_cases()
+    opts = {'max_periods': 200}
+    full = batch_steady(cases, **opts)
+    quick = batch_steady(cases, stall=30, **opts)
+    stalled = quick['stalled']
+    assert 5 <= stalled.sum() < len(cases)
+    assert not quick['converged'][stalled].any()
+    assert np.all(quick['periods'][stalled] < 200)
+    # Stopped points: run to max_periods without the stop, none of them settles.
+    assert not full['converged'][stalled].any()
+    # Every other point is computed exactly as without the stop.
+    for key in ('amplitude', 'first_harmonic', 'mean', 'periods', 'converged', 'diverged'):
+        assert _same(quick[key][~stalled], full[key][~stalled]), key
+    assert not full['stalled'].any()
+
+
+def test_stall_window_must_be_long_enough():
+    with pytest.raises(ValueError, match='stall'):
+        batch_steady(_cases()[:1], stall=3)
+    with pytest.raises(ValueError, match='control'):
+        batch_steady(_cases()[:1], control='digital')

@@ -7,7 +7,7 @@ from gear_ros.core import maps
 import numpy as np
 import pytest
 
-SHORT = {'min_periods': 20, 'max_periods': 40}
+SHORT = {'min_periods': 20, 'max_periods': 40, 'stall': 0}
 
 
 def _spec(axes, task_points=2, **kw):
@@ -49,11 +49,17 @@ def test_tasks_compute_each_grid_point_with_its_parameters():
             got.setdefault(name, np.full(spec.shape, np.nan))[spec.slices(task)] = arr
     cases = [(plant, with_updates(ctrl, g1=a, tau_d_T=b)) for a in g1 for b in td]
     ref = steady_batch(cases, **SHORT)
-    assert np.array_equal(got['amplitude'].ravel(), ref['amplitude'])
+    settled = ref['converged']
+    assert settled.any() and not settled.all()
+    assert np.array_equal(got['amplitude_last'].ravel(), ref['amplitude'])
+    # A point that did not settle has no steady amplitude (NaN), only its last one.
+    assert np.array_equal(got['amplitude'].ravel(), np.where(settled, ref['amplitude'], np.nan),
+                          equal_nan=True)
     assert np.array_equal(got['periods'].ravel(), ref['periods'])
     off = steady_batch([(plant, with_updates(ctrl, enabled=False))], **SHORT)['amplitude'][0]
-    assert np.array_equal(got['reduction'].ravel(), 1.0 - ref['amplitude'] / off)
-    assert np.array_equal(got['response_class'].ravel(), np.where(ref['converged'], 0, 1))
+    assert np.array_equal(got['reduction'].ravel(),
+                          np.where(settled, 1.0 - ref['amplitude'] / off, np.nan), equal_nan=True)
+    assert np.array_equal(got['response_class'].ravel(), np.where(settled, 0, 1))
 
 
 def test_sigma_axis_is_a_continuation_sweep_per_point():
@@ -65,9 +71,12 @@ def test_sigma_axis_is_a_continuation_sweep_per_point():
         res = maps.compute_task(spec, task)
         j = task[1]
         ref = frequency_sweep(plant, with_updates(ctrl, g2=float(g2[j])), sigma, 'down', **SHORT)
-        assert np.array_equal(res['amplitude'][:, 0], ref.amplitude)
+        assert np.array_equal(res['amplitude_last'][:, 0], ref.amplitude)
+        assert np.array_equal(res['amplitude'][:, 0],
+                              np.where(ref.converged, ref.amplitude, np.nan), equal_nan=True)
         off = frequency_sweep(plant, with_updates(ctrl, enabled=False), sigma, 'down', **SHORT)
-        assert np.array_equal(res['amplitude_ref'][:, 0], off.amplitude)
+        assert np.array_equal(res['amplitude_ref'][:, 0],
+                              np.where(off.converged, off.amplitude, np.nan), equal_nan=True)
 
 
 def test_interrupted_map_resumes_from_the_done_mask(tmp_path):

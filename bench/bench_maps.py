@@ -7,7 +7,8 @@ Benchmark parameter maps: the batch kernel, local workers, Dask, a 101 x 101 map
 2. Local workers: one fixed-work map on 1 and 2 local processes (wall time, ratio).
 3. Dask: the same map on a LocalCluster of 2 workers vs 2 local processes (wall time, ratio).
 4. ``--full``: the 101 x 101 steady-amplitude map (g1 x tau_d_T at sigma = 0, default
-   settings) on every core.
+   settings: points that cannot settle stop after 30 periods, class 3) on every core, and
+   with ``--no-stall`` the same map without the stop (every point up to 600 periods).
 
 Each comparison runs side by side in this one process; the machine is shared, so the load
 average is printed with every table and ratios matter more than absolute times. Targets
@@ -56,6 +57,9 @@ def kernel(repeats, n_cases, periods):
     ref = best[runs[0][0]]
     rows = [[name, f'{best[name] / steps * 1e9:.1f}', f'{ref / best[name]:.2f}x']
             for name, _ in runs]
+    same = all(np.array_equal(steady_batch(cases, **opts)[k], batch_steady(cases, **opts)[k],
+                              equal_nan=True) for k in ('amplitude', 'mean', 'periods'))
+    rows.append(['(batch results equal to the single kernel bit for bit)', '', str(same)])
     _table(f'1. kernel: {len(cases)} trajectories x {periods} periods ({steps:.3g} steps), '
            f'best of {repeats}, CPU time', ['kernel', 'ns/step', 'vs single'], rows)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -123,34 +127,75 @@ def workers(side, periods):
              f'{cpu4:.1f} (incl. stop)', f'{cpu4 / wall4:.2f}']])
 
 
-def full_map():
+def full_map(no_stall):
     """Table 4: the 101 x 101 map at sigma = 0, default steady-state settings, every core."""
     plant, ctrl = load_scenario('baseline')
-    spec = maps.MapSpec.build(plant, ctrl, [('g1', np.linspace(-0.4, 0.4, 101)),
-                                            ('tau_d_T', np.linspace(0.0, 1.0, 101))])
+    axes = [('g1', np.linspace(-0.4, 0.4, 101)), ('tau_d_T', np.linspace(0.0, 1.0, 101))]
     maps.warm_up()
-    wall, _, res = _timed_map(spec)
-    cls = res['response_class']
-    _table('4. 101 x 101 map (g1 x tau_d_T, sigma = 0, default settings), every core',
-           ['map', 'wall s', 'periodic', 'not settled', 'diverged', 'mean periods'],
-           [['101 x 101', f'{wall:.1f}', int((cls == 0).sum()), int((cls == 1).sum()),
-             int((cls == 2).sum()), f'{res["periods"].mean():.0f}']])
+    rows = []
+    for stall in (30, 0) if no_stall else (30,):
+        spec = maps.MapSpec.build(plant, ctrl, axes, stall=stall)
+        wall, cpu, res = _timed_map(spec)
+        cls = res['response_class']
+        rows.append([f'stall = {stall}', f'{wall:.1f}', f'{cpu:.1f}', int((cls == 0).sum()),
+                     int((cls == 1).sum()), int((cls == 3).sum()), int((cls == 2).sum()),
+                     f'{res["periods"].mean():.0f}'])
+    _table('4. 101 x 101 map (g1 x tau_d_T, sigma = 0, default settings), every core '
+           '(CPU = all processes)',
+           ['map', 'wall s', 'CPU s', 'periodic', 'not settled', 'stopped (3)', 'diverged',
+            'mean periods'], rows)
+
+
+def stall_check(side):
+    """Table 5: what the stall stop saves and what it loses, against the full run."""
+    plant, ctrl = load_scenario('baseline')
+    cases = [(plant, with_updates(ctrl, g1=a, tau_d_T=b)) for a in np.linspace(-0.4, 0.4, side)
+             for b in np.linspace(0.0, 1.0, side)]
+    t0 = time.process_time()
+    full = batch_steady(cases)
+    t_full = time.process_time() - t0
+    t0 = time.process_time()
+    quick = batch_steady(cases, stall=30)
+    t_quick = time.process_time() - t0
+    st = quick['stalled']
+    lost = st & full['converged']
+    same = all(np.array_equal(quick[k][~st], full[k][~st], equal_nan=True)
+               for k in ('amplitude', 'first_harmonic', 'periods', 'converged'))
+    _table(f'5. stall stop: {side} x {side} map (g1 x tau_d_T, sigma = 0, default settings), '
+           'batch kernel, one process, CPU time',
+           ['run', 'CPU s', 'periods run', 'settled', 'stopped', 'stopped but settle later',
+            'others unchanged'],
+           [['stall = 0 (full)', f'{t_full:.1f}', int(full['periods'].sum()),
+             int(full['converged'].sum()), 0, '', ''],
+            ['stall = 30', f'{t_quick:.1f}', int(quick['periods'].sum()),
+             int(quick['converged'].sum()), int(st.sum()),
+             f'{int(lost.sum())} (after {sorted(full["periods"][lost].tolist())} periods)',
+             str(same)]])
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--cases', type=int, default=128, help='trajectories in table 1')
-    parser.add_argument('--periods', type=int, default=10, help='periods per trajectory (1)')
-    parser.add_argument('--side', type=int, default=24, help='map side in tables 2 and 3')
-    parser.add_argument('--map-periods', type=int, default=60,
+    parser.add_argument('--periods', type=int, default=30, help='periods per trajectory (1)')
+    parser.add_argument('--side', type=int, default=48, help='map side in tables 2 and 3')
+    parser.add_argument('--map-periods', type=int, default=500,
                         help='periods per point in tables 2 and 3')
     parser.add_argument('--full', action='store_true', help='also the 101 x 101 map (4)')
+    parser.add_argument('--no-stall', action='store_true',
+                        help='table 4 also without the stall stop (minutes)')
+    parser.add_argument('--skip', default='', help='tables to skip, e.g. 1,2')
+    parser.add_argument('--stall-side', type=int, default=21, help='map side in table 5')
     args = parser.parse_args(argv)
-    kernel(args.repeats, args.cases, args.periods)
-    workers(args.side, args.map_periods)
+    skip = set(args.skip.split(','))
+    if '1' not in skip:
+        kernel(args.repeats, args.cases, args.periods)
+    if '2' not in skip:
+        workers(args.side, args.map_periods)
+    if '5' not in skip:
+        stall_check(args.stall_side)
     if args.full:
-        full_map()
+        full_map(args.no_stall)
     return 0
 
 

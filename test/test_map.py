@@ -165,3 +165,62 @@ def test_cli_bad_input_is_a_one_line_error(tmp_path, capsys, argv, message):
     assert _cli(*argv, '--out', str(tmp_path / 'x')) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_rightmost_root_is_the_equilibrium_spectrum_of_each_point():
+    from gear_ros.core.stability import equilibrium_stability
+    plant, ctrl = load_scenario('baseline')
+    g1, td = np.array([-0.3, 0.2]), np.array([0.0, 0.4])
+    spec = _spec([('g1', g1), ('tau_d_T', td), ('sigma', [0.0, 0.1])], task_points=4,
+                 extras=('rightmost_root',))
+    res = maps.compute_task(spec, (0, 0, 0))
+    assert res['rightmost_root'].shape == (2, 2, 2)
+    for i, a in enumerate(g1):
+        for j, b in enumerate(td):
+            exact = equilibrium_stability(plant, with_updates(ctrl, g1=a, tau_d_T=b))
+            assert res['rightmost_root'][i, j, 0] == pytest.approx(exact.spectrum.abscissa,
+                                                                   abs=1e-9)
+            assert res['rightmost_root'][i, j, 1] == res['rightmost_root'][i, j, 0]
+    assert (res['rightmost_root'] > 0).any() and (res['rightmost_root'] < 0).any()
+
+
+def test_max_multiplier_of_a_linear_plant_is_exp_of_the_rightmost_root():
+    # d2 = kf = 0: the variational equation is the equilibrium's linearisation, so the
+    # Floquet multipliers are exp(lambda Tf) of its characteristic roots.
+    plant, ctrl = load_scenario('baseline')
+    plant = with_updates(plant, d2=0.0, kf=0.0)
+    spec = maps.MapSpec.build(plant, ctrl, [('g1', [-0.05, 0.1, 0.25])], task_points=3,
+                              extras=('rightmost_root', 'max_multiplier'))
+    res = maps.compute_task(spec, (0,))
+    assert res['converged'].all()
+    expected = np.exp(res['rightmost_root'] * plant.forcing_period)
+    assert np.allclose(res['max_multiplier'], expected, rtol=1e-5)
+    assert np.all(res['max_multiplier'] < 1.0)
+
+
+def test_cli_extra_quantities_and_the_stability_boundary(tmp_path, capsys):
+    out = tmp_path / 'roots'
+    argv = ['--vary', 'g1=-0.4:0.4:4', '--vary', 'tau_d_T=0.1:0.6:3', '--out', str(out),
+            '--max-periods', '60', '--workers', '1', '--quantities', 'rightmost_root',
+            '--plot-quantity', 'rightmost_root']
+    assert _cli(*argv) == 0
+    info = json.loads((out / 'summary.json').read_text())
+    assert info['rightmost_root']['min'] < 0.0 < info['rightmost_root']['max']
+    assert (out / 'map.png').stat().st_size > 1000
+    capsys.readouterr()
+    assert _cli('--vary', 'g1=0:0.1:2', '--out', str(tmp_path / 'y'), '--quantities',
+                'roots') == 2
+    assert 'extra quantities' in capsys.readouterr().err
+    assert _cli('--vary', 'g1=0:0.1:2', '--out', str(tmp_path / 'z'), '--plot-quantity',
+                'max_multiplier') == 2
+    assert 'add it to --quantities' in capsys.readouterr().err
+
+
+def test_stalled_points_are_class_3_without_a_steady_amplitude():
+    spec = _spec([('g1', [-0.4, 0.0]), ('tau_d_T', [0.5])], task_points=2, max_periods=200,
+                 stall=30)
+    res = maps.compute_task(spec, (0, 0))
+    assert res['response_class'].ravel().tolist() == [3, 0]
+    assert np.isnan(res['amplitude'][0, 0]) and np.isnan(res['reduction'][0, 0])
+    assert np.isfinite(res['amplitude_last'][0, 0]) and res['periods'][0, 0] < 200
+    assert res['amplitude'][1, 0] == res['amplitude_last'][1, 0]

@@ -4,15 +4,21 @@ Batch RK4 kernel: many parameter sets advanced in lock step, structure of arrays
 The single-run kernel (:func:`gear_ros.core.dde._run_to_steady`) integrates one trajectory at a
 time; this module advances a whole batch of parameter sets that share the forcing frequency
 and the step ``dt``, so that every member takes the same steps and the same whole forcing
-periods. Per RK stage the inner loop runs over the members (parameters, tap plans, states and
-delay lines stored member by member in contiguous arrays), which lets LLVM vectorise it, and
-``cos(w t + phi)`` is computed once per stage for the whole batch when the members share the
-forcing phase ``phi`` (a fresh start; a continued sweep carries one phase per member).
+periods. The members' parameters, tap plans and states are stored member by member in
+contiguous arrays, and each step runs in passes over the members (stage 1, the delayed
+lookups, stages 2-4, the accept), most of which LLVM vectorises. A delayed lookup depends only
+on samples at or before the end of its interval, so it is computed once, as soon as that
+interval is complete, and kept in a per-member ring at the step that will read it: the steps
+read one contiguous entry per lookup instead of searching the delay line. ``cos(w t + phi)`` is
+computed once per stage for the whole batch when the members share the forcing phase ``phi``
+(a fresh start; a continued sweep carries one phase per member).
 
 Contract: for every member the arithmetic is the single-run kernel's, operation for operation
 (same expressions, same order, no fast-math), so a member's amplitude, mean, period count and
 flags equal those of :func:`gear_ros.core.steady_batch` / :func:`gear_ros.core.frequency_sweep`
-bit for bit (tested). Only the ``continuous`` control law is implemented here.
+bit for bit (tested), for both control laws (``continuous``, ``sampled``). The optional
+``stall`` stop (off by default) ends members that cannot settle within ``max_periods``; it
+changes nothing for the other members.
 
 Besides the half peak-to-peak amplitude the kernel returns the first harmonic: the amplitude
 ``hypot(a, b)`` of the least-squares fit ``x ~ m + a cos(w t + phi) + b sin(w t + phi)`` over
@@ -236,10 +242,10 @@ def _batch_to_steady(mode, cap, P_rows, Q, M, D, bx, bv, ba, lanes, nn, omega, h
     ``lanes`` rows: x, x' (newest sample), x, x', x'' (the one before), x' (the one before
     that), start-of-step delayed x, x' (continuous: the end lookups of the step before).
     ``D[i, n, r]``: tap ``n`` of member ``i`` for the step ``r`` steps from now (a ring per
-    member and tap, mask ``cap - 1``), stored by :func:`_put` as soon as its interval is
-    complete: each member writes and reads its rings sequentially in time (a few cache lines in
-    use per member) and the steps never read the delay line. ``bx``, ``bv``, ``ba``: the delay line itself,
-    kept only while a member still has a step to split at a breakpoint.
+    member and tap, mask ``cap - 1``), stored as soon as its interval is complete: each member
+    writes and reads its rings sequentially in time (a few cache lines in use per member) and
+    the steps never read the delay line. ``bx``, ``bv``, ``ba``: the delay line itself, kept
+    only while a member still has a step to split at a breakpoint.
 
     Members finished (settled, diverged, out of periods, stalled) are swapped to the end of
     the arrays so the loops run over the first ``n_act`` only; ``perm[i]`` is the original index
@@ -639,8 +645,8 @@ def _run_rows(P_rows, state, opts, mode=CONTINUOUS):
     D[:, :, :cap] = state.D[cols, :, rows].transpose(0, 2, 1)
     perm = np.arange(n, dtype=np.int64)
     lanes = np.ascontiguousarray(state.lanes)
-    _batch_to_steady(mode, cap, P_rows, Q, M, D, state.bx, state.bv, state.ba, lanes, state.n, omega,
-                     h, shared, int(opts['min_periods']), int(opts['max_periods']),
+    _batch_to_steady(mode, cap, P_rows, Q, M, D, state.bx, state.bv, state.ba, lanes, state.n,
+                     omega, h, shared, int(opts['min_periods']), int(opts['max_periods']),
                      float(opts['tol']), int(opts['settle']), int(opts.get('stall', 0)), out,
                      perm)
     inv = np.empty_like(perm)

@@ -176,7 +176,7 @@ class MapSpec:
 
     @property
     def quantities(self):
-        """Return the names of the stored quantities (:data:`QUANTITIES` and the extras)."""
+        """Return the names stored: :data:`QUANTITIES`, then the extras."""
         return QUANTITIES + self.extras
 
     @property

@@ -137,8 +137,9 @@ def test_sampled_sweep_equals_frequency_sweep_bit_for_bit():
 
 def _stall_cases():
     plant, ctrl = load_scenario('baseline')
-    return [(plant, with_updates(ctrl, g1=g, tau_d_T=td))
-            for g in (-0.4, -0.2, 0.0, 0.2, 0.4) for td in (0.1, 0.25, 0.5, 0.75, 1.0)]
+    grid = [(g, td) for g in (-0.4, -0.2, 0.0, 0.2, 0.4) for td in (0.1, 0.25, 0.5, 0.75, 1.0)]
+    slow = [(0.08, 0.8), (0.08, 1.0), (0.12, 0.85), (-0.16, 0.05)]   # settle after 120-165
+    return [(plant, with_updates(ctrl, g1=g, tau_d_T=td)) for g, td in grid + slow]
 
 
 def test_stall_stops_only_points_that_would_not_settle_and_changes_no_other():
@@ -152,6 +153,7 @@ def test_stall_stops_only_points_that_would_not_settle_and_changes_no_other():
     assert np.all(quick['periods'][stalled] < 200)
     # Stopped points: run to max_periods without the stop, none of them settles.
     assert not full['converged'][stalled].any()
+    assert np.all(full['converged'][-4:]) and np.all(full['periods'][-4:] > 120)
     # Every other point is computed exactly as without the stop.
     for key in ('amplitude', 'first_harmonic', 'mean', 'periods', 'converged', 'diverged'):
         assert _same(quick[key][~stalled], full[key][~stalled]), key

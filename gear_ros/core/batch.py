@@ -208,9 +208,10 @@ def _stalled(hi, lo, i, p, R, stall, settle, tol, max_periods):
 
     Over the last ``stall`` periods the changes of the per-period amplitude are split in two
     halves; with ``e1``, ``e2`` their largest changes, the change shrinks by ``e2 / e1`` per
-    half window. Stalled: no contraction (``e2 >= e1``: beating, quasi-periodic or chaotic
-    motion, a growing oscillation) or, extrapolating that rate, the change reaches the settling
-    threshold only after ``max_periods``.
+    ``d`` periods (the halves' distance). Stalled: no contraction (``e2 >= e1``: beating,
+    quasi-periodic or chaotic motion, a growing oscillation) or, extrapolating that rate from
+    the second half's start, the change reaches the settling threshold only after 1.5
+    ``max_periods`` (the margin: a transient is seldom exactly geometric).
     """
     half = (stall - 1) // 2
     e1 = 0.0
@@ -229,8 +230,10 @@ def _stalled(hi, lo, i, p, R, stall, settle, tol, max_periods):
         return False
     if e2 >= e1:
         return True
-    rate = math.log(e2 / e1) / (stall - 1 - half)     # per period (< 0)
-    return p + math.log(scale / e2) / rate + settle > max_periods
+    dist = stall - 1 - half
+    rate = math.log(e2 / e1) / dist              # per period (< 0)
+    settles_at = p - half + math.log(scale / e2) / rate + settle
+    return settles_at > 1.5 * max_periods
 
 
 @njit(cache=True)

@@ -16,8 +16,8 @@ _EXPORTS = {
                              'with_updates'],
     'gear_ros.core.scenarios': ['load_scenario', 'params_from_dict', 'preset',
                                 'read_params_file', 'scenario_path', 'SCENARIOS'],
-    'gear_ros.core.sweep': ['frequency_sweep', 'steady_amplitude', 'steady_batch',
-                            'SweepResult'],
+    'gear_ros.core.sweep': ['frequency_sweep', 'numeric_response', 'NumericResponse',
+                            'steady_amplitude', 'steady_batch', 'SweepResult'],
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 SUBMODULES = ('dde', 'history', 'multiple_scales', 'params', 'scenarios', 'study_check',

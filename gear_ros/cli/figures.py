@@ -5,8 +5,9 @@ from gear_ros.cli import UsageError
 from gear_ros.cli._common import progress
 
 NAME = 'figures'
-HELP = ("write the study's figures: effects of f, kf, g1, g2, tau_d, tau_v; time histories "
-        'and phase portraits for none/optimal/poor')
+HELP = ("write the study's figures: effects of f, kf, g1, g2, tau_d, tau_v (g2 > 0 and the "
+        "study's g2 < 0), first harmonic and half peak-to-peak apart, Floquet-judged branches; "
+        'time histories and phase portraits for none/optimal/poor')
 COLORS = ['tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown']
 MAX_WORKERS = 64          # processes; each holds a solver and its sweep
 
@@ -39,15 +40,39 @@ def figure_specs():
         ('effect_tau_v', 'velocity delay tau_v (g1 = g2 = 0.1, tau_d = T/9)',
          [(f'tau_v={n}', plant, with_updates(ctrl, tau_v_T=v)) for n, v in
           (('T/9', 1 / 9), ('T/4', 0.25), ('T/2', 0.5), ('3T/4', 0.75))]),
+        ('effect_tau_v_g2_negative', "velocity delay tau_v with g2 = -0.1, the study's case "
+                                     '(g1 = 0.1, tau_d = T/9)',
+         [(f'tau_v={n}', plant, with_updates(ctrl, g2=-0.1, tau_v_T=v)) for n, v in
+          (('T/9', 1 / 9), ('T/4', 0.25), ('T/2', 0.5), ('3T/4', 0.75))]),
     ]
     return specs
+
+
+def _numeric_job(job):
+    from gear_ros.core import numeric_response
+    from gear_ros.core.study_check import SIGMA, SWEEP_SETTINGS
+    key, plant, ctrl = job
+    return key, numeric_response(plant, ctrl, SIGMA, **SWEEP_SETTINGS)
+
+
+def numeric_many(jobs, workers=None):
+    """:func:`gear_ros.core.numeric_response` of ``(key, plant, ctrl)`` jobs, in processes."""
+    import os
+    workers = workers or os.cpu_count() or 1
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            done = list(progress(pool.map(_numeric_job, jobs), total=len(jobs), desc='sweeps'))
+    else:
+        done = [_numeric_job(job) for job in progress(jobs, total=len(jobs), desc='sweeps')]
+    return dict(done)
 
 
 def run(args):
     """Run the verb."""
     from gear_ros import plots
     from gear_ros.core import load_scenario, multiple_scales, solve
-    from gear_ros.core.study_check import DENSE, evaluate_many
+    from gear_ros.core.study_check import DENSE
     from gear_ros.outputs import check_directory
     if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f'--workers {args.workers}: expected 1 to {MAX_WORKERS} processes')
@@ -57,17 +82,17 @@ def run(args):
         raise UsageError(str(exc)) from None
     specs = figure_specs()
     jobs = [(f'{stem}:{label}', p, c) for stem, _, cases in specs for label, p, c in cases]
-    cases = evaluate_many(jobs, progress, args.workers)
+    numeric = numeric_many(jobs, args.workers)
     written = []
     for stem, title, items in specs:
-        fig, ax = plots.new_figure()
+        fig, axes = plots.response_figure()
         for i, (label, plant, ctrl) in enumerate(items):
-            case = cases[f'{stem}:{label}']
             color = COLORS[i % len(COLORS)]
             dense = multiple_scales.response(plant, ctrl, DENSE, 'study')
-            plots.plot_response(ax, dense, color, label)
-            plots.plot_sweeps(ax, *case.sweeps, color)
-        plots.finish_response(ax, f'{title}\nlines: study formula; markers: simulation')
+            plots.plot_response(axes[0], dense, color, label)
+            plots.plot_numeric(axes, numeric[f'{stem}:{label}'], color)
+        plots.finish_response_figure(axes, f'{title}; thin lines: study formula (first '
+                                     'harmonic); thick: continued orbits; markers: sweeps')
         path = args.out / f'{stem}.png'
         plots.save(fig, path)
         written.append(path)

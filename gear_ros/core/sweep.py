@@ -258,7 +258,7 @@ def classify_point(plant, ctrl, P, mode, hist, S, phi, stability=True):
                           radius if cls.kind == 'periodic' else math.nan,
                           lead if cls.kind == 'periodic' else complex(math.nan))
     nan = np.full(HARMONICS + 1, math.nan)
-    return PointClass(cls.kind, 0, math.nan, nan, cls.half_p2p, radius, lead)
+    return PointClass(cls.kind, 0, math.nan, nan, cls.half_p2p, math.nan, complex(math.nan))
 
 
 def _approaches(orbit, t, x, v, phi, plant):

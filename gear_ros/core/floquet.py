@@ -449,6 +449,8 @@ class Branch:
     events : list of (index, str)
         Stability changes between points ``index - 1`` and ``index``: ``'fold'``,
         ``'period-doubling'`` or ``'Neimark-Sacker'``.
+    samples : ndarray, shape (n, M)
+        Each orbit at the phases ``w t = 2 pi j / M`` (:meth:`orbit` rebuilds it).
 
     """
 
@@ -460,6 +462,15 @@ class Branch:
     leading: np.ndarray
     stable: np.ndarray
     events: list
+    samples: np.ndarray = None
+
+    def orbit(self, plant, index):
+        """Return point ``index`` as a :class:`PeriodicOrbit` (``plant``: the setting)."""
+        from gear_ros.core.params import with_updates
+        p = with_updates(plant, sigma=float(self.sigma[index]))
+        M = self.samples.shape[1]
+        return PeriodicOrbit(np.arange(M) * p.forcing_period / M, self.samples[index].copy(),
+                             p.forcing_period, 0.0, True, 0)
 
 
 def continue_branch(plant, ctrl, sigma_range, start_sigma=None, M=63, step=0.01, max_points=600,
@@ -587,7 +598,8 @@ def continue_branch(plant, ctrl, sigma_range, start_sigma=None, M=63, step=0.01,
     return Branch(sig, np.array(amp), np.array(h1), np.array(mean),
                   np.array(radius) if stability else nan,
                   np.array(leading) if stability else nan.astype(complex),
-                  np.array(stable) if stability else np.zeros(len(points), bool), events)
+                  np.array(stable) if stability else np.zeros(len(points), bool), events,
+                  pts[:, :-1].copy())
 
 
 __all__ = ['Branch', 'Multipliers', 'PeriodicOrbit', 'classify_crossing', 'continue_branch',

@@ -101,7 +101,10 @@ def test_sweep_labels_and_jumps_agree_with_the_folds(bistable):
     # The folds are where the branch turns (sigma extremes of its middle part).
     br = nr.branch
     turns = np.flatnonzero(np.diff(np.sign(np.diff(br.sigma)))) + 1
-    assert np.allclose(sorted(br.sigma[turns]), folds, atol=2e-3)
+    assert np.allclose(sorted(br.sigma[turns]), folds, atol=1e-4)
+    by_sigma = sorted(nr.bifurcations(), key=lambda b: b['sigma'])
+    amp_turns = br.amplitude[turns][np.argsort(br.sigma[turns])]
+    assert np.allclose([b['half_p2p'] for b in by_sigma], amp_turns, atol=0.03)
     # Each sweep point is on the branch, at a stable part, with the branch's multiplier.
     for sw in (up, down):
         for s, a, r in zip(sw.sigma, sw.half_p2p, sw.radius):
@@ -158,7 +161,9 @@ def test_a_slowly_attracting_orbit_is_periodic_not_a_torus():
     keep = short.t > 150 * p.forcing_period
     assert rc.classify(short.t[keep], short.x[keep], short.v[keep],
                        p.forcing_period).kind != 'periodic'
-    sw = frequency_sweep(p, ctrl, [0.15])
+    # Cut the steady-state test short: the point then enters classification far from its orbit.
+    sw = frequency_sweep(p, ctrl, [0.15], max_periods=20)
+    assert not sw.converged[0]
     assert sw.response[0] == 'periodic' and 0.95 < sw.radius[0] < 1.0
     long = solve(p, ctrl, periods=2500)
     tail = long.t > long.t[-1] - 128 * p.forcing_period

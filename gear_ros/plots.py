@@ -107,7 +107,7 @@ def finish_response_figure(axes, title):
     ax_pp.set_title('half peak-to-peak', fontsize=9)
     ax_c.set_title('harmonic content (numeric sweeps)', fontsize=9)
     handles, labels = ax_h1.get_legend_handles_labels()
-    k = dict(color='k')
+    k = {'color': 'k'}
     keys = [(plt.Line2D([], [], linestyle='--', linewidth=0.9, **k), 'formula: unstable'),
             (plt.Line2D([], [], linewidth=2.4, alpha=0.45, **k), 'continued orbits: stable'),
             (plt.Line2D([], [], linestyle='--', linewidth=1.6, alpha=0.45, **k),

@@ -8,6 +8,10 @@ import pytest
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
 os.environ.setdefault('RERUN_LOG_TIME', '0')
+# As the gear-ros command does (gear_ros/cli/__init__.py): the numerics' small dense solves
+# run faster on one BLAS thread than on OpenBLAS's spinning pool (6x on this loaded machine).
+for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_name, '1')
 
 # Not collected where rclpy is missing (test_core_no_ros.py must be: it matters there most).
 ROS_TESTS = ['test_*_node.py', 'test_ros2cli_ros.py', 'test_ros2cli_gear_ros.py',

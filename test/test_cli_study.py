@@ -83,8 +83,10 @@ def test_response_numeric_matches_a_long_direct_simulation():
     plant, ctrl = load_scenario('none')
     run = solve(plant, ctrl, periods=150)             # sigma = 0, from rest, no continuation
     direct, _ = steady_amplitude(run.t, run.x, plant.forcing_period, 10)
-    assert curve['numeric']['up'][1] == pytest.approx(direct, rel=1e-4)
-    assert curve['numeric']['down'][1] == pytest.approx(direct, rel=1e-4)
+    for direction in ('up', 'down'):
+        point = curve['numeric'][direction][1]
+        assert point['class'] == 'periodic' and point['stable'] is True
+        assert point['half_p2p'] == pytest.approx(direct, rel=1e-4)
     # The study's formula, at the same point, as written in MODEL.md (sextic in a).
     w0, d2, f0, kf, f = plant.omega0, plant.d2, plant.f0, plant.kf, plant.f
     M = -3 * d2 * f0 ** 2
@@ -123,7 +125,8 @@ def test_figures_writes_the_study_set(tmp_path):
     gear_ros('figures', '--out', tmp_path)
     names = sorted(p.name for p in Path(tmp_path).glob('*.png'))
     assert names == sorted(['effect_f.png', 'effect_kf.png', 'effect_g1.png', 'effect_g2.png',
-                            'effect_tau_d.png', 'effect_tau_v.png', 'time_none.png',
+                            'effect_tau_d.png', 'effect_tau_v.png',
+                            'effect_tau_v_g2_negative.png', 'time_none.png',
                             'time_optimal.png', 'time_poor.png'])
     assert all((tmp_path / n).stat().st_size > 20_000 for n in names)
 

@@ -62,8 +62,9 @@ def test_batch_sweep_equals_frequency_sweep_bit_for_bit(direction):
     got = batch_sweep(cases, sigma, direction, **SHORT)
     assert got['amplitude'].shape == (4, 4)
     for i, (p, c) in enumerate(cases):
-        ref = frequency_sweep(p, c, sigma, direction, **SHORT)
-        assert _same(got['amplitude'][i], ref.amplitude), i
+        # The batch kernels measure the settle window; the sweep's classes are not theirs.
+        ref = frequency_sweep(p, c, sigma, direction, classify=False, **SHORT)
+        assert _same(got['amplitude'][i], ref.window_half_p2p), i
         assert _same(got['mean'][i], ref.mean), i
         assert np.array_equal(got['converged'][i], ref.converged), i
         assert np.array_equal(got['periods'][i][np.isfinite(ref.periods)],

@@ -1,9 +1,9 @@
 """Sweep points: classes, both amplitudes and Floquet labels, checked by direct simulation."""
 import math
 
+from gear_ros.core import floquet as fl
 from gear_ros.core import (frequency_sweep, load_scenario, numeric_response, solve,
                            steady_amplitude, with_updates)
-from gear_ros.core import floquet as fl
 from gear_ros.core import response_class as rc
 from gear_ros.core.dde import _run, pack, RUNNING
 from gear_ros.core.history import buf_push, capacity_for
@@ -109,7 +109,8 @@ def test_sweep_labels_and_jumps_agree_with_the_folds(bistable):
     for sw in (up, down):
         for s, a, r in zip(sw.sigma, sw.half_p2p, sw.radius):
             k = np.argmin(np.hypot(br.sigma - s, (br.amplitude - a) / 10))
-            assert br.stable[k] and abs(br.amplitude[k] - a) < 0.05 and abs(br.radius[k] - r) < 0.05
+            assert br.stable[k] and abs(br.amplitude[k] - a) < 0.05
+            assert abs(br.radius[k] - r) < 0.05
 
 
 def test_periodic_points_give_both_amplitudes_of_their_orbit():

@@ -64,10 +64,13 @@ def test_sigma_axis_is_a_continuation_sweep_per_point():
     for task in spec.tasks():
         res = maps.compute_task(spec, task)
         j = task[1]
-        ref = frequency_sweep(plant, with_updates(ctrl, g2=float(g2[j])), sigma, 'down', **SHORT)
-        assert np.array_equal(res['amplitude'][:, 0], ref.amplitude)
-        off = frequency_sweep(plant, with_updates(ctrl, enabled=False), sigma, 'down', **SHORT)
-        assert np.array_equal(res['amplitude_ref'][:, 0], off.amplitude)
+        # The map's kernels measure the settle window (frequency_sweep's window_half_p2p).
+        ref = frequency_sweep(plant, with_updates(ctrl, g2=float(g2[j])), sigma, 'down',
+                              classify=False, **SHORT)
+        assert np.array_equal(res['amplitude'][:, 0], ref.window_half_p2p)
+        off = frequency_sweep(plant, with_updates(ctrl, enabled=False), sigma, 'down',
+                              classify=False, **SHORT)
+        assert np.array_equal(res['amplitude_ref'][:, 0], off.window_half_p2p)
 
 
 def test_interrupted_map_resumes_from_the_done_mask(tmp_path):

@@ -104,6 +104,7 @@ def as_json(claims, cases, seconds):
                     'table': [list(r) for r in c.table]} for c in claims],
         'cases': [{'label': label, 'peak': {k: list(v) for k, v in c.peak.items()},
                    'jump_width': c.jump_width, 'N': c.N, 'bounded': c.bounded,
+                   'steady': c.steady,
                    'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()}}
                   for label, c in cases.items()],
         'seconds': seconds})

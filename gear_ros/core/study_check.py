@@ -38,7 +38,8 @@ class Case:
     N: float = math.nan
     error: dict = field(default_factory=dict)       # variant -> (max abs, peak rel.)
     sweeps: tuple = None
-    bounded: bool = True
+    bounded: bool = True                            # no sweep point diverged
+    steady: bool = True                             # every sweep point periodic
 
 
 @dataclass
@@ -79,11 +80,15 @@ def evaluate(label, plant, ctrl, control='continuous'):
         case.peak[variant] = ms.peak(plant, ctrl, variant)
         case.jump_width[variant] = _jump_width_analytic(plant, ctrl, variant)
     case.N = float(ms.coefficients(plant, ctrl, 0.0, 'study')[1][0])
-    up = frequency_sweep(plant, ctrl, SIGMA, 'up', control, **SWEEP_SETTINGS)
-    down = frequency_sweep(plant, ctrl, SIGMA, 'down', control, **SWEEP_SETTINGS)
+    # Classified (a point that is not periodic has no steady amplitude: NaN), without the
+    # multipliers, which no claim reads.
+    up = frequency_sweep(plant, ctrl, SIGMA, 'up', control, stability=False, **SWEEP_SETTINGS)
+    down = frequency_sweep(plant, ctrl, SIGMA, 'down', control, stability=False,
+                           **SWEEP_SETTINGS)
     case.sweeps = (up, down)
     both = np.fmax(up.amplitude, down.amplitude)
-    case.bounded = bool(np.all(np.isfinite(both)))
+    case.bounded = not any('diverged' in sw.response for sw in (up, down))
+    case.steady = bool(up.steady.all() and down.steady.all())
     case.peak['numeric'] = _refine_peak(SIGMA, both) if np.any(np.isfinite(both)) else (
         math.nan, math.nan)
     a_peak = case.peak['numeric'][1]
@@ -403,7 +408,7 @@ def _claim_optimal(cases):
     """Compare the 'optimal' preset's numeric peak with every other controlled case."""
     opt = cases['scenario optimal'].peak['numeric'][1]
     others = [(label, c.peak['numeric'][1]) for label, c in cases.items()
-              if label != 'scenario optimal' and c.ctrl.enabled and c.bounded
+              if label != 'scenario optimal' and c.ctrl.enabled and c.bounded and c.steady
               and math.isfinite(c.peak['numeric'][1])]
     lower = sorted([(lab, a) for lab, a in others if a < opt], key=lambda r: r[1])
     verdict = 'holds' if not lower else 'does not hold'

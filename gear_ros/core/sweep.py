@@ -114,7 +114,7 @@ class SweepResult:
 
     @property
     def stable(self):
-        """Return True where the multipliers say stable (False where unstable or unknown)."""
+        """Return ``radius < 1`` per point: stable by the multipliers (False where unknown)."""
         return np.nan_to_num(self.radius, nan=np.inf) < 1.0
 
     @property
@@ -219,6 +219,7 @@ def classify_point(plant, ctrl, P, mode, hist, S, phi, stability=True):
     attracting orbit, its amplitudes from the orbit); otherwise ``LONG_RECORD`` periods are
     classified (period-n; quasi-periodic: a few spectral lines in the section; chaotic:
     broadband).
+
     """
     from gear_ros.core import response_class as rc
     Tf, dt = plant.forcing_period, plant.dt

@@ -64,13 +64,6 @@ def plot_bifurcations(ax, bifurcations, color, quantity='half_p2p'):
                 markeredgecolor='k', markersize=7, linestyle='none', zorder=5)
 
 
-def harmonic_content(sweep):
-    """Return ``sqrt(sum_{k >= 2} |X_k|^2) / |X_1|`` per point (NaN where not periodic)."""
-    h = sweep.harmonics
-    with np.errstate(all='ignore'):
-        return np.sqrt(np.sum(h[:, 2:] ** 2, axis=1)) / h[:, 1]
-
-
 def response_figure(width=15.0, height=4.8):
     """Return ``fig, (ax_first_harmonic, ax_half_p2p, ax_content)``."""
     fig, axes = plt.subplots(1, 3, figsize=(width, height),
@@ -90,7 +83,7 @@ def plot_numeric(axes, numeric, color):
     plot_bifurcations(ax_h1, bif, color, 'first_harmonic')
     plot_bifurcations(ax_pp, bif, color, 'half_p2p')
     for sw, marker in ((numeric.up, '^'), (numeric.down, 'v')):
-        ax_c.plot(sw.sigma, harmonic_content(sw), marker, color=color, markersize=3,
+        ax_c.plot(sw.sigma, sw.harmonic_content, marker, color=color, markersize=3,
                   linestyle='none', markerfacecolor='none' if marker == '^' else color)
 
 

@@ -85,8 +85,7 @@ def _complex(z):
 
 def sweep_points(sweep):
     """JSON-ready points of a :class:`gear_ros.core.SweepResult`, one dict per detuning."""
-    from gear_ros.plots import harmonic_content
-    content = harmonic_content(sweep)
+    content = sweep.harmonic_content
     points = []
     for i, s in enumerate(sweep.sigma):
         known = bool(np.isfinite(sweep.radius[i]))

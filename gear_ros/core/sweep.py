@@ -118,6 +118,12 @@ class SweepResult:
         return np.nan_to_num(self.radius, nan=np.inf) < 1.0
 
     @property
+    def harmonic_content(self):
+        """Return ``sqrt(sum_{k >= 2} |X_k|^2) / |X_1|`` per point (NaN where not periodic)."""
+        with np.errstate(all='ignore'):
+            return np.sqrt(np.sum(self.harmonics[:, 2:] ** 2, axis=1)) / self.harmonics[:, 1]
+
+    @property
     def steady(self):
         """Return True where the response is periodic (period 1 or n)."""
         return np.isin(self.response, ('periodic', 'period-n'))

@@ -62,8 +62,9 @@ def test_batch_sweep_equals_frequency_sweep_bit_for_bit(direction):
     got = batch_sweep(cases, sigma, direction, **SHORT)
     assert got['amplitude'].shape == (4, 4)
     for i, (p, c) in enumerate(cases):
-        ref = frequency_sweep(p, c, sigma, direction, **SHORT)
-        assert _same(got['amplitude'][i], ref.amplitude), i
+        # The batch kernels measure the settle window; the sweep's classes are not theirs.
+        ref = frequency_sweep(p, c, sigma, direction, classify=False, **SHORT)
+        assert _same(got['amplitude'][i], ref.window_half_p2p), i
         assert _same(got['mean'][i], ref.mean), i
         assert np.array_equal(got['converged'][i], ref.converged), i
         assert np.array_equal(got['periods'][i][np.isfinite(ref.periods)],
@@ -129,8 +130,8 @@ def test_sampled_sweep_equals_frequency_sweep_bit_for_bit():
     sigma = np.array([-0.1, 0.0, 0.08])
     got = batch_sweep(cases, sigma, 'down', control='sampled', **SHORT)
     for i, (p, c) in enumerate(cases):
-        ref = frequency_sweep(p, c, sigma, 'down', control='sampled', **SHORT)
-        assert _same(got['amplitude'][i], ref.amplitude), i
+        ref = frequency_sweep(p, c, sigma, 'down', control='sampled', classify=False, **SHORT)
+        assert _same(got['amplitude'][i], ref.window_half_p2p), i
         assert _same(got['mean'][i], ref.mean), i
         assert np.array_equal(got['converged'][i], ref.converged), i
 

@@ -22,15 +22,22 @@ def _linear_peak(plant, ctrl):
     return w[i] - plant.omega0, a[i]
 
 
-def test_sweep_with_states_equals_frequency_sweep_bit_for_bit():
+def test_kept_states_continue_the_sweep_bit_for_bit():
+    # Continuing from the state kept after point i gives the sweep's own point i + 1 (the
+    # settle window's arithmetic, bit for bit): the kept state is the one the sweep went on from.
     plant, ctrl = load_scenario('optimal')
     sigma = np.linspace(-0.2, 0.1, 5)
     for direction in ('up', 'down'):
-        ref = frequency_sweep(plant, ctrl, sigma, direction, max_periods=60)
+        ref = frequency_sweep(plant, ctrl, sigma, direction, max_periods=60, stability=False)
         got, states = peaks.sweep(plant, ctrl, sigma, direction, max_periods=60)
         np.testing.assert_array_equal(got.amplitude, ref.amplitude)
-        np.testing.assert_array_equal(got.mean, ref.mean)
         assert all(s is not None and s.sigma == v for s, v in zip(states, sigma))
+        order = range(4) if direction == 'up' else range(4, 0, -1)
+        step = 1 if direction == 'up' else -1
+        for i in order:
+            amp, mean, _, _, _ = peaks.continue_to(states[i], plant, ctrl, sigma[i + step],
+                                                   max_periods=60)
+            assert amp == ref.window_half_p2p[i + step] and mean == ref.mean[i + step]
 
 
 def test_refined_linear_peak_matches_the_closed_form_far_better_than_the_parabola():
@@ -62,7 +69,7 @@ def test_peak_next_to_a_jump_matches_a_fine_direct_sweep_where_the_parabola_over
     assert up.amplitude[i + 1] < 0.5 * up.amplitude[i]          # the up sweep jumps down
     assert down.amplitude[i] < 0.5 * up.amplitude[i]            # bistable at the peak
     fine = np.concatenate([sigma[:i], np.arange(sigma[i - 1] + 2e-4, sigma[i + 1], 2e-4)])
-    ref = frequency_sweep(plant, NO_CONTROL, fine, 'up', max_periods=200)
+    ref = frequency_sweep(plant, NO_CONTROL, fine, 'up', max_periods=200, classify=False)
     a_ref = np.nanmax(ref.amplitude)
     s_ref = fine[int(np.nanargmax(ref.amplitude))]
     a_par = peaks.parabola_peak(sigma, np.fmax(up.amplitude, down.amplitude))[1]

@@ -119,6 +119,7 @@ def as_json(claims, cases, seconds):
                    for c in claims],
         'cases': [{'label': label, 'peak': {k: list(v) for k, v in c.peak.items()},
                    'jump_width': c.jump_width, 'N': c.N, 'bounded': c.bounded,
+                   'steady': c.steady,
                    'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()},
                    'refine': ({'method': c.refined.method, 'evaluations': c.refined.evaluations,
                                'bracket': c.refined.bracket} if c.refined else None)}

@@ -25,7 +25,7 @@ import math
 from gear_ros.core.dde import _check, _History, _run_to_steady, MODES, OMEGA, pack, RUNNING, \
     SK, SST
 from gear_ros.core.params import NO_CONTROL, with_updates
-from gear_ros.core.sweep import DEFAULTS, SweepResult
+from gear_ros.core.sweep import DEFAULTS, sweep_with_states
 import numpy as np
 
 XATOL = 1e-4
@@ -85,26 +85,15 @@ def sweep(plant, ctrl=NO_CONTROL, sigma=(), direction='up', control='continuous'
     """
     Sweep as :func:`gear_ros.core.sweep.frequency_sweep` does, keeping the state at each point.
 
-    Returns ``(SweepResult, states)``; ``states[i]`` is the end state at ``sigma[i]`` (``None``
-    where not reached or diverged). The amplitudes equal ``frequency_sweep``'s bit for bit.
+    Returns ``(SweepResult, states)``; ``states[i]`` is the :class:`State` after ``sigma[i]``
+    (``None`` where not reached or diverged). Points are classified (a point that is not
+    periodic has no steady amplitude: NaN), without the multipliers, which no peak reads.
     """
     if direction not in ('up', 'down'):
         raise ValueError(f"direction must be 'up' or 'down', got {direction!r}")
-    _check(plant, ctrl, control)
-    sig = np.asarray(sigma, dtype=float)
-    order = np.arange(sig.size) if direction == 'up' else np.arange(sig.size)[::-1]
-    out = np.full((4, sig.size), np.nan)
-    states = [None] * sig.size
-    if not sig.size:
-        return SweepResult(sig, out[0], out[1], out[2], out[3] == 1.0, direction), states
-    state = initial_state(plant, ctrl, sig[order[0]])
-    for i in order:
-        amp, mean, n, conv, state = continue_to(state, plant, ctrl, sig[i], control, **settings)
-        out[:, i] = amp, mean, n, conv
-        states[i] = state
-        if state is None:
-            break
-    return SweepResult(sig, out[0], out[1], out[2], out[3] == 1.0, direction), states
+    result, kept = sweep_with_states(plant, ctrl, sigma, direction, control, stability=False,
+                                     **settings)
+    return result, [None if k is None else State(*k, False) for k in kept]
 
 
 @dataclass(frozen=True)

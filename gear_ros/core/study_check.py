@@ -42,7 +42,8 @@ class Case:
     N: float = math.nan
     error: dict = field(default_factory=dict)       # variant -> (max abs, peak rel.)
     sweeps: tuple = None
-    bounded: bool = True
+    bounded: bool = True                            # no sweep point diverged
+    steady: bool = True                             # every sweep point periodic
     refined: object = None                          # peaks.Peak of the numeric peak
 
 
@@ -77,7 +78,8 @@ def evaluate(label, plant, ctrl, control='continuous'):
     case.sweeps = (up, down)
     case.refined = refined
     both = np.fmax(up.amplitude, down.amplitude)
-    case.bounded = bool(np.all(np.isfinite(both)))
+    case.bounded = not any('diverged' in sw.response for sw in (up, down))
+    case.steady = bool(up.steady.all() and down.steady.all())
     case.peak['numeric'] = (refined.sigma, refined.amplitude)
     case.peak['parabola'] = (peaks.parabola_peak(SIGMA, both) if np.any(np.isfinite(both))
                              else (math.nan, math.nan))
@@ -702,7 +704,7 @@ def _claim_optimal(cases):
         # The same plant (the study's baseline) and each controller once: the readings' extra
         # cases (other damping, other kf) and repeated settings are left out.
         if (c.plant == ref.plant and c.ctrl.enabled and c.ctrl not in seen and c.bounded
-                and math.isfinite(c.peak['numeric'][1])):
+                and c.steady and math.isfinite(c.peak['numeric'][1])):
             seen.add(c.ctrl)
             others.append((label, c.peak['numeric'][1]))
     lower = sorted([(lab, a) for lab, a in others if a < opt], key=lambda r: r[1])

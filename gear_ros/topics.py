@@ -14,6 +14,7 @@ CLOCK = '/clock'                               # rosgraph_msgs/Clock
 PARAMETER_EVENTS = '/parameter_events'         # rcl_interfaces/ParameterEvent
 JOINT_NAME = 'gear_mesh'
 MEASURED_JOINT = 'gear_mesh/measured'      # second joint of a state: what the sensor measured
+ACTUATOR_JOINT = 'gear_mesh/actuator'      # third joint: effort = the actuator's output force
 
 TYPES = {
     STATE: 'sensor_msgs/msg/JointState',

@@ -111,3 +111,26 @@ def verb_args(module, **values):
     if unknown:
         raise ValueError(f'{module.NAME} has no option {", ".join(unknown)}')
     return argparse.Namespace(**{**defaults, **values})
+
+
+def add_units_arguments(parser):
+    """``--units`` and ``--face-width-mm MM``: show physical units beside the dimensionless."""
+    parser.add_argument('--units', action='store_true',
+                        help='also show physical units (um, ms, Hz, N) from the study\'s gear '
+                             'data, 20 mm face width, steel (gear_ros.core.units)')
+    parser.add_argument('--face-width-mm', type=float, metavar='MM',
+                        help='face width for the physical scales (the study gives none; '
+                             'implies --units)')
+
+
+def units_from_args(args):
+    """Return the ``GearUnits`` asked for by :func:`add_units_arguments`, or None."""
+    width = getattr(args, 'face_width_mm', None)
+    if not (getattr(args, 'units', False) or width is not None):
+        return None
+    from gear_ros.core.units import GearUnits
+    try:
+        return GearUnits.from_gear() if width is None else GearUnits.from_gear(
+            face_width=width * 1e-3)
+    except ValueError as exc:
+        raise UsageError(f'--face-width-mm {width:g}: {exc}') from None

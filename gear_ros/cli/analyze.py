@@ -18,7 +18,13 @@ started after the plant does not see its start-up values).
 
 A parameter event is placed in sim time at the stamp of the first state message logged at or
 after it (log times are the recorder's wall clock; the event's own stamp may use either clock).
-ROS-free.
+
+The loop's chains (:mod:`gear_ros.io.state_series`): where the states carry the sensor's
+measurement and the actuator's force, ``loop`` (for the whole run and per segment) compares
+measured with true (``measurement_error_rms`` of ``x_measured - x``), applied with commanded
+(``applied_error_rms``, same step) and gives the random load's RMS. ``--units`` (or
+``--face-width-mm``) adds each figure in um, ms, Hz and N beside the dimensionless one
+(``*_um``, ``*_ms``, ``*_hz``, ``*_N``) and the scales (``units``). ROS-free.
 """
 import json
 import math
@@ -26,7 +32,9 @@ import sys
 
 from gear_ros import topics
 from gear_ros.cli import UsageError
+from gear_ros.cli._common import add_units_arguments, units_from_args
 from gear_ros.io import bag_io
+from gear_ros.io.state_series import loop_summary, read_state_series, with_physical
 import numpy as np
 
 NAME = 'analyze'
@@ -49,19 +57,26 @@ def add_arguments(parser):
                         help='plant d1 at the start if not recorded (default: PlantParams)')
     parser.add_argument('--sigma', type=float, metavar='X',
                         help='plant sigma at the start if not recorded (default: PlantParams)')
+    add_units_arguments(parser)
 
 
 def load_state(path):
     """Return (log_ns, t, x) arrays of ``/gear/state`` (t: header stamp in s)."""
-    log, t, x = [], [], []
-    for m in bag_io.iter_messages(path, topics=[topics.STATE]):
-        msg = m.message
-        if not len(msg.position):
-            continue
-        log.append(m.log_time_ns)
-        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-        x.append(msg.position[0])
-    return np.array(log, dtype=np.int64), np.array(t), np.array(x)
+    s = read_state_series(path)
+    return s.log_ns, s.t, s.x
+
+
+def load_series(path, series=None):
+    """
+    Return ``(series, strays)``: the recorded states sorted by stamp, strays left out.
+
+    ``series``: the :class:`~gear_ros.io.state_series.StateSeries` of ``path`` if read already.
+    """
+    s = read_state_series(path) if series is None else series
+    if np.any(np.diff(s.t) < 0):             # stamps out of order (e.g. a reset): sort by time
+        s = s.select(np.argsort(s.t, kind='stable'))
+    keep, strays = _kept(s.t)
+    return (s if keep is None else s.select(keep)), strays
 
 
 PLANT_STATUS = 'gear_plant: loop'
@@ -127,12 +142,12 @@ def _segments(changes, log_ns, t, initial=None):
     return plant, boundaries
 
 
-def analyze(path, periods=3, d1=None, sigma=None):
+def analyze(path, periods=3, d1=None, sigma=None, units=None):
     """
     Return the analysis dict of a recording (raises BagError / UsageError).
 
     ``d1``, ``sigma``: the plant values at the start when the recording holds no parameter
-    event for them (recorded events win).
+    event for them (recorded events win). ``units``: a ``GearUnits`` to add physical values.
     """
     from gear_ros.core import PlantParams, steady_amplitude    # numerics core: on demand
     if periods < 1:
@@ -147,13 +162,12 @@ def analyze(path, periods=3, d1=None, sigma=None):
         raise UsageError(f'{path}: no {topics.STATE} messages to analyse')
     if info.type != JOINT_STATE:
         raise UsageError(f'{path}: {topics.STATE} has type {info.type}, expected {JOINT_STATE}')
-    log_ns, t, x = load_state(path)
-    if len(t) < 2:
+    raw = read_state_series(path)
+    if len(raw.t) < 2:
         raise UsageError(f'{path}: fewer than 2 {topics.STATE} samples with a position')
-    if np.any(np.diff(t) < 0):              # stamps out of order (e.g. a reset): sort by time
-        order = np.argsort(t, kind='stable')
-        log_ns, t, x = log_ns[order], t[order], x[order]
-    log_ns, t, x, strays = drop_strays(log_ns, t, x)
+    series, strays = load_series(path, raw)
+    log_ns, t, x = series.log_ns, series.t, series.x
+    chains = series.has_measured or series.has_actuator
     if len(t) < 2:
         raise UsageError(f'{path}: fewer than 2 {topics.STATE} samples left after dropping '
                          f'{strays} stray stamps')
@@ -187,6 +201,8 @@ def analyze(path, periods=3, d1=None, sigma=None):
             amp, mean = math.nan, math.nan
         segments.append({'t_start': float(lo), 't_end': float(hi), 'period': period,
                          'plant': dict(current), 'amplitude': _num(amp), 'mean': _num(mean)})
+        if chains:
+            segments[-1]['loop'] = loop_summary(series.select(sel))
         w0 = lo
         while w0 + periods * period <= hi + 1e-9:
             w1 = w0 + periods * period
@@ -205,38 +221,79 @@ def analyze(path, periods=3, d1=None, sigma=None):
         changes.append({'t': b['t'], 'log_time_ns': b['log_time_ns'],
                         'set': [{'node': n, 'name': p, 'value': v} for n, p, v in b['set']],
                         'before': before, 'after': after, 'reduction_percent': _num(reduction)})
-    return {'path': str(path), 'samples': int(len(t)), 'stray_samples': strays,
-            't_start': float(t[0]), 't_end': float(t[-1]), 'periods_per_window': periods,
-            'segments': segments, 'windows': windows, 'changes': changes,
-            'operating_points': load_operating_points(path)}
+    result = {'path': str(path), 'samples': int(len(t)), 'stray_samples': strays,
+              't_start': float(t[0]), 't_end': float(t[-1]), 'periods_per_window': periods,
+              'segments': segments, 'windows': windows, 'changes': changes,
+              'operating_points': load_operating_points(path),
+              'joints': {'measured': series.has_measured, 'actuator': series.has_actuator}}
+    if chains:
+        result['loop'] = loop_summary(series)
+    if units is not None:
+        add_physical(result, units)
+    return result
+
+
+def add_physical(result, units):
+    """Add the physical value beside each dimensionless one of an analysis (module doc)."""
+    result['units'] = units.summary()
+    for key in ('t_start', 't_end'):
+        result[key + '_ms'] = units.ms(result[key])
+    for s in result['segments']:
+        for key in ('t_start', 't_end', 'period'):
+            s[key + '_ms'] = units.ms(s[key])
+        s['frequency_hz'] = units.hz(2.0 * math.pi / s['period']) if s['period'] > 0 else None
+        for key in ('amplitude', 'mean'):
+            s[key + '_um'] = None if s[key] is None else units.um(s[key])
+        if 'loop' in s:
+            s['loop'] = with_physical(s['loop'], units)
+    for w in result['windows']:
+        for key in ('amplitude', 'mean'):
+            w[key + '_um'] = units.um(w[key])
+    for c in result['changes']:
+        c['t_ms'] = units.ms(c['t'])
+        for key in ('before', 'after'):
+            c[key + '_um'] = None if c[key] is None else units.um(c[key])
+    if 'loop' in result:
+        result['loop'] = with_physical(result['loop'], units)
+
+
+def _kept(t):
+    """
+    Return ``(indices kept or None for all, strays)`` of sorted stamps (:func:`drop_strays`).
+
+    The run is split wherever consecutive stamps lie more than :data:`STRAY_GAP_STEPS` median
+    steps apart (sim time has no pauses: a stamp far from its neighbours is a stray, e.g. a
+    hand-published message stamped 2**31 s), and the part with the most samples is kept.
+    Non-finite stamps are dropped too.
+    """
+    finite = np.isfinite(t)
+    idx = np.arange(len(t)) if finite.all() else np.flatnonzero(finite)
+    strays = len(t) - len(idx)
+    if len(idx) < 3:
+        return (None if not strays else idx), strays
+    steps = np.diff(t[idx])
+    positive = steps[steps > 0]
+    cuts = (np.nonzero(steps > STRAY_GAP_STEPS * float(np.median(positive)))[0] + 1
+            if positive.size else np.empty(0, int))
+    if cuts.size:
+        bounds = np.concatenate(([0], cuts, [len(idx)]))
+        k = int(np.argmax(np.diff(bounds)))
+        lo, hi = int(bounds[k]), int(bounds[k + 1])
+        strays += len(idx) - (hi - lo)
+        idx = idx[lo:hi]
+    return (None if not strays else idx), strays
 
 
 def drop_strays(log_ns, t, x):
     """
     Drop samples stamped far away from the rest of the run; return the arrays and how many.
 
-    ``t`` is sorted. The run is split wherever consecutive stamps lie more than
-    :data:`STRAY_GAP_STEPS` median steps apart (sim time has no pauses: a stamp far from its
-    neighbours is a stray, e.g. a hand-published message stamped 2**31 s), and the part with
-    the most samples is kept. Non-finite stamps are dropped too.
+    ``t`` is sorted; see :func:`_kept` for the rule.
     """
-    finite = np.isfinite(t)
-    if not finite.all():
-        log_ns, t, x = log_ns[finite], t[finite], x[finite]
-    strays = int(np.count_nonzero(~finite))
-    if len(t) < 3:
+    keep, strays = _kept(t)
+    if keep is None:
         return log_ns, t, x, strays
-    steps = np.diff(t)
-    positive = steps[steps > 0]
-    if not positive.size:
-        return log_ns, t, x, strays
-    cuts = np.nonzero(steps > STRAY_GAP_STEPS * float(np.median(positive)))[0] + 1
-    if not cuts.size:
-        return log_ns, t, x, strays
-    bounds = np.concatenate(([0], cuts, [len(t)]))
-    k = int(np.argmax(np.diff(bounds)))
-    lo, hi = int(bounds[k]), int(bounds[k + 1])
-    return log_ns[lo:hi], t[lo:hi], x[lo:hi], strays + len(t) - (hi - lo)
+    return log_ns[keep], t[keep], x[keep], strays
 
 
 def _check_window_count(path, edges, boundaries, plant, periods):
@@ -268,22 +325,38 @@ def _fmt(v, spec='.4f'):
     return '-' if v is None else format(v, spec)
 
 
-def plot(result, t, x, path):
-    """Save x(t), the window amplitudes and the parameter changes to ``path``."""
+def plot(result, t, x, path, series=None):
+    """
+    Save x(t), the window amplitudes and the parameter changes to ``path``.
+
+    ``series`` (a StateSeries of the same samples): x measured beside x, and a third panel of
+    the commanded against the applied force, when the recording has them.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, (ax_x, ax_a) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
-    ax_x.plot(t, x, lw=0.6, color='tab:blue')
+    forces = series is not None and series.has_actuator
+    fig, axes = plt.subplots(3 if forces else 2, 1, sharex=True, figsize=(10, 8 if forces else 6))
+    ax_x, ax_a = axes[0], axes[1]
+    ax_x.plot(t, x, lw=0.6, color='tab:blue', label='x true')
+    if series is not None and series.has_measured:
+        ax_x.plot(t, series.x_measured, lw=0.6, color='tab:cyan', label='x measured')
+        ax_x.legend(loc='upper right', fontsize=8)
+    if forces:
+        ax_u = axes[2]
+        ax_u.plot(t, series.u_command, lw=0.6, color='tab:green', label='u commanded')
+        ax_u.plot(t, series.u_applied, lw=0.6, color='tab:red', label='u applied')
+        ax_u.set_ylabel('force')
+        ax_u.legend(loc='upper right', fontsize=8)
     ax_x.set_ylabel('x (DTE)')
     ax_x.set_title(f'{result["path"]}: transmission error and amplitude')
     for w in result['windows']:
         ax_a.hlines(w['amplitude'], w['t_start'], w['t_end'], color='tab:red')
     ax_a.set_ylabel(f'amplitude ({result["periods_per_window"]} periods)')
-    ax_a.set_xlabel('sim time (dimensionless)')
+    axes[-1].set_xlabel('sim time (dimensionless)')
     for c in result['changes']:
         label = ', '.join(f'{s["name"]}={_value(s["value"])}' for s in c['set'])
-        for ax in (ax_x, ax_a):
+        for ax in axes:
             ax.axvline(c['t'], color='0.4', ls='--', lw=0.8)
         ax_x.annotate(label, (c['t'], 1.0), xycoords=('data', 'axes fraction'),
                       rotation=90, va='top', ha='right', fontsize=8)
@@ -293,19 +366,32 @@ def plot(result, t, x, path):
     plt.close(fig)
 
 
+def _loop_text(loop, units):
+    """Return one line: measured against true, applied against commanded, the load."""
+    def figure(name, unit):
+        value = loop.get(name)
+        text = _fmt(value, '.4g')
+        if units is not None and value is not None:
+            text += f' ({loop[f"{name}_{unit}"]:.4g} {unit.replace("_", "/")})'
+        return text
+    return (f'measured - true x RMS {figure("measurement_error_rms", "um")}, '
+            f'x\' RMS {figure("velocity_error_rms", "mm_s")}; applied - commanded RMS '
+            f'{figure("applied_error_rms", "N")} (commanded RMS {figure("command_rms", "N")}, '
+            f'applied RMS {figure("applied_rms", "N")}); load RMS {figure("load_rms", "N")}')
+
+
 def _value(v):
     return f'{v:g}' if isinstance(v, float) else str(v)
 
 
 def run(args):
     """Print (or save) the analysis of ``args.bag``."""
+    units = units_from_args(args)
     try:
-        result = analyze(args.bag, args.periods, d1=args.d1, sigma=args.sigma)
+        result = analyze(args.bag, args.periods, d1=args.d1, sigma=args.sigma, units=units)
         if args.plot:
-            log_ns, t, x = load_state(args.bag)
-            order = np.argsort(t, kind='stable')
-            _, t, x, _ = drop_strays(log_ns[order], t[order], x[order])
-            plot(result, t, x, args.plot)
+            series, _ = load_series(args.bag)
+            plot(result, series.t, series.x, args.plot, series)
     except bag_io.BagError as exc:
         raise UsageError(str(exc)) from None
     except (OSError, ValueError) as exc:
@@ -320,10 +406,17 @@ def run(args):
         return 0
     print(f'{result["path"]}: {result["samples"]} samples of {topics.STATE}, '
           f'sim time {result["t_start"]:.2f} .. {result["t_end"]:.2f}')
+    if units is not None:
+        print(f'Units: x = 1 is {units.um(1.0):.4g} um, 1 s of sim time is {units.ms(1.0):.4g} ms'
+              f' of the gear, u = 1 is {units.newton(1.0):.4g} N')
     print(f'Segments (amplitude over the last {args.periods} forcing periods of each):')
     for s in result['segments']:
-        print(f'  t {s["t_start"]:>9.2f} .. {s["t_end"]:>9.2f}  period {s["period"]:.4f}  '
-              f'amplitude {_fmt(s["amplitude"])}  mean {_fmt(s["mean"])}')
+        print(f'  t {s["t_start"]:>9.2f} .. {s["t_end"]:>9.2f}  period {s["period"]:.4f}'
+              + (f' ({s["period_ms"]:.4g} ms, {s["frequency_hz"]:.5g} Hz)' if units else '')
+              + f'  amplitude {_fmt(s["amplitude"])}'
+              + (f' ({_fmt(s["amplitude_um"], ".4g")} um)' if units else '')
+              + f'  mean {_fmt(s["mean"])}'
+              + (f' ({_fmt(s["mean_um"], ".4g")} um)' if units else ''))
     print(f'Parameter changes: {len(result["changes"])}')
     for c in result['changes']:
         label = ', '.join(f'{s["node"]} {s["name"]}={_value(s["value"])}' for s in c['set'])
@@ -340,6 +433,8 @@ def run(args):
             if b['profile_segment'] != a['profile_segment']:
                 print(f'  t {b["t"]:>9.2f}  profile segment {b["profile_segment"]}: '
                       + ', '.join(f'{n} = {b[n]:.4g}' for n in OPERATING))
+    if 'loop' in result:
+        print('Loop (whole run): ' + _loop_text(result['loop'], units))
     print(f'Windows: {len(result["windows"])} of {args.periods} periods'
           + (f', amplitude {min(w["amplitude"] for w in result["windows"]):.4f} .. '
              f'{max(w["amplitude"] for w in result["windows"]):.4f}'

@@ -5,7 +5,10 @@ Reading: by default through Rerun's own MCAP reader (``rerun.chunk.McapReader``,
 ``ros2_reflection``: the complete CDR decode in Rust, handed over as Arrow arrays), about 30x
 faster than decoding message by message with mcap_ros2 (``--reader mcap_ros2``, through
 :mod:`gear_ros.io.bag_io`; see ``bench/bench_to_rerun.py``), which stays as the reference the
-tests compare against. JointState values are element 0 of each array (NaN when empty).
+tests compare against. JointState values are element 0 of each array (NaN when empty); a
+state's measured joint (``gear_mesh/measured``: position, velocity) and actuator joint
+(``gear_mesh/actuator``: effort) are read where the state names them, else NaN (an older plant).
+``--units`` (or ``--face-width-mm``) adds every series in physical units (um, mm/s, N).
 Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes.
 """
 from dataclasses import dataclass, field
@@ -17,6 +20,7 @@ from typing import List, Tuple
 
 from gear_ros import topics
 from gear_ros.cli import UsageError
+from gear_ros.cli._common import add_units_arguments, units_from_args
 from gear_ros.io import bag_io
 import numpy as np
 
@@ -37,6 +41,9 @@ class Run:
     x: np.ndarray = field(default_factory=lambda: _EMPTY_F)
     v: np.ndarray = field(default_factory=lambda: _EMPTY_F)
     u: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    xm: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    vm: np.ndarray = field(default_factory=lambda: _EMPTY_F)
+    u_applied: np.ndarray = field(default_factory=lambda: _EMPTY_F)
     force_t: np.ndarray = field(default_factory=lambda: _EMPTY_I)
     force_wall: np.ndarray = field(default_factory=lambda: _EMPTY_I)
     u_cmd: np.ndarray = field(default_factory=lambda: _EMPTY_F)
@@ -76,21 +83,43 @@ def read_run(path, reader='rerun'):
 
 # --- fast path: Rerun's MCAP reader -----------------------------------------------------------
 
-def _first(lists):
-    """Element 0 of each row of a ``ListArray<double>`` (NaN for an empty row)."""
+def _element(lists, i, rows=None):
+    """Element ``i`` of each row of a ``ListArray<double>`` (NaN where a row is too short)."""
     offsets = lists.offsets.to_numpy()
     values = lists.values.to_numpy(zero_copy_only=False)
     starts, counts = offsets[:-1], np.diff(offsets)
-    if counts.size and counts.min() >= 1:
-        return values[starts].astype(np.float64)
+    ok = counts > i if rows is None else rows & (counts > i)
+    if counts.size and ok.all():
+        return values[starts + i].astype(np.float64)
     out = np.full(counts.size, np.nan)
-    ok = counts > 0
-    out[ok] = values[starts[ok]]
+    out[ok] = values[starts[ok] + i]
+    return out
+
+
+def _first(lists):
+    """Element 0 of each row of a ``ListArray<double>`` (NaN for an empty row)."""
+    return _element(lists, 0)
+
+
+def _named(names, i, name):
+    """Rows of a ``ListArray<string>`` whose element ``i`` is ``name``."""
+    offsets = names.offsets.to_numpy()
+    starts, counts = offsets[:-1], np.diff(offsets)
+    ok = counts > i
+    out = np.zeros(counts.size, dtype=bool)
+    if ok.any():
+        flat = np.asarray(names.values.to_numpy(zero_copy_only=False), dtype=object)
+        out[ok] = flat[starts[ok] + i] == name
     return out
 
 
 def _joint_state_arrays(column):
-    """Return ``(stamp_ns, position0, velocity0, effort0)`` from a reflected message column."""
+    """
+    Return ``(stamp_ns, x, v, u, xm, vm, u_applied)`` from a reflected JointState column.
+
+    ``xm``, ``vm``: joint 1 where the state names it ``gear_mesh/measured``; ``u_applied``:
+    joint 2 where it is ``gear_mesh/actuator`` (the plant's layout); NaN elsewhere.
+    """
     import pyarrow.compute as pc
     msgs = column.flatten()
     if len(msgs) != len(column):
@@ -98,8 +127,14 @@ def _joint_state_arrays(column):
     stamp = pc.struct_field(pc.struct_field(msgs, 'header'), 'stamp')
     t = (pc.struct_field(stamp, 'sec').to_numpy().astype(np.int64) * 1_000_000_000
          + pc.struct_field(stamp, 'nanosec').to_numpy().astype(np.int64))
-    return (t,) + tuple(_first(pc.struct_field(msgs, name))
-                        for name in ('position', 'velocity', 'effort'))
+    position, velocity, effort = (pc.struct_field(msgs, name)
+                                  for name in ('position', 'velocity', 'effort'))
+    names = pc.struct_field(msgs, 'name')
+    measured = _named(names, 1, topics.MEASURED_JOINT)
+    actuator = _named(names, 2, topics.ACTUATOR_JOINT)
+    return (t, _first(position), _first(velocity), _first(effort),
+            _element(position, 1, measured), _element(velocity, 1, measured),
+            _element(effort, 2, actuator))
 
 
 def _message_column(batch):
@@ -147,13 +182,15 @@ def _event(event):
 def _assemble(state_parts, force_parts, changes):
     run = Run(changes=sorted(changes, key=lambda c: c[0]))
     if state_parts:
-        wall, t, x, v, u = (np.concatenate(c) for c in zip(*state_parts))
-        order = np.argsort(wall, kind='stable')
+        arrays = [np.concatenate(c) for c in zip(*state_parts)]
+        order = np.argsort(arrays[0], kind='stable')
         if np.any(np.diff(order) != 1):
-            wall, t, x, v, u = (a[order] for a in (wall, t, x, v, u))
-        run.state_wall, run.state_t, run.x, run.v, run.u = wall, t, x, v, u
+            arrays = [a[order] for a in arrays]
+        (run.state_wall, run.state_t, run.x, run.v, run.u, run.xm, run.vm,
+         run.u_applied) = arrays
     if force_parts:
-        wall, t, _, _, u = (np.concatenate(c) for c in zip(*force_parts))
+        cols = [np.concatenate(c) for c in zip(*force_parts)]
+        wall, t, u = cols[0], cols[1], cols[4]
         order = np.argsort(wall, kind='stable')
         run.force_wall, run.force_t, run.u_cmd = wall[order], t[order], u[order]
     return run
@@ -162,6 +199,7 @@ def _assemble(state_parts, force_parts, changes):
 # --- reference path: mcap_ros2 through bag_io -------------------------------------------------
 
 def _read_mcap_ros2(path, wanted):
+    from gear_ros.io.state_series import state_row
     state, force, changes = [], [], []
     for item in bag_io.iter_messages(path, topics=wanted):
         msg = item.message
@@ -171,7 +209,12 @@ def _read_mcap_ros2(path, wanted):
         row = (item.log_time_ns, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                *(float(seq[0]) if len(seq) else np.nan
                  for seq in (msg.position, msg.velocity, msg.effort)))
-        (state if item.topic == topics.STATE else force).append(row)
+        if item.topic == topics.STATE:
+            loop = state_row(msg) if len(msg.position) else None
+            row += (np.nan,) * 3 if loop is None else loop[4:6] + loop[7:8]
+            state.append(row)
+        else:
+            force.append(row)
 
     def arrays(rows):
         if not rows:
@@ -184,20 +227,28 @@ def _read_mcap_ros2(path, wanted):
 
 # --- writing ----------------------------------------------------------------------------------
 
-def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_interval_s=None):
-    """Log ``run`` into the ``.rrd`` file ``output``; return the :class:`RerunSink` (counts)."""
+def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_interval_s=None,
+              units=None):
+    """
+    Log ``run`` into the ``.rrd`` file ``output``; return the :class:`RerunSink` (counts).
+
+    ``units``: a ``GearUnits`` to log the physical series too.
+    """
     from gear_ros.io.rerun_sink import close_recording, open_recording, RerunSink
-    rec = open_recording(save=output, recording_id=recording_id)
+    rec = open_recording(save=output, recording_id=recording_id, physical=units is not None)
     try:
-        sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s)
+        sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s, units=units)
         cuts = [int(np.searchsorted(run.state_wall, log_ns, side='left'))
                 for log_ns, _, _ in run.changes]
         start = 0
         for cut, (_, node, values) in zip(cuts + [run.state_t.size],
                                           run.changes + [(None, None, None)]):
             if cut > start:
-                sink.log_samples(run.state_t[start:cut], run.x[start:cut], run.v[start:cut],
-                                 run.u[start:cut], run.state_wall[start:cut])
+                part = slice(start, cut)
+                loop = {} if run.xm.size != run.x.size else {
+                    'xm': run.xm[part], 'vm': run.vm[part], 'u_applied': run.u_applied[part]}
+                sink.log_samples(run.state_t[part], run.x[part], run.v[part], run.u[part],
+                                 run.state_wall[part], **loop)
                 start = cut
             if values:
                 sink.update_params(values, source=node)
@@ -219,6 +270,7 @@ def add_arguments(parser):
     parser.add_argument('--phase-interval', type=float, metavar='SECONDS',
                         help='sim time between phase-portrait updates (default: one forcing '
                         'period)')
+    add_units_arguments(parser)
 
 
 def _check_writable(out):
@@ -268,12 +320,13 @@ def run(args):
             plant, ctrl = load_scenario(args.scenario)
         except (ValueError, OSError) as exc:
             raise UsageError(f'--scenario {args.scenario}: {exc}') from None
+    units = units_from_args(args)
     created = _check_writable(out)
     try:
         data = read_run(src, args.reader)
         try:
             sink = write_rrd(data, out, plant, ctrl, recording_id=src.stem,
-                             phase_interval_s=args.phase_interval)
+                             phase_interval_s=args.phase_interval, units=units)
         except (ValueError, OSError, RuntimeError) as exc:
             text = getattr(exc, 'strerror', None) or ' '.join(str(exc).split())[:200]
             raise UsageError(f'{out}: cannot write: {text}') from None

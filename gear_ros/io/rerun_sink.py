@@ -8,6 +8,14 @@ Rerun view of a gear run: time series, phase portrait, amplitude-frequency curve
 * ``gear/x``, ``gear/v`` (x'), ``gear/u`` (``/gear/state`` effort: the force held over the
   step that ended at the stamp) and ``gear/u_cmd`` (``/gear/feedback_force``: the force
   commanded from its stamp on): scalar series;
+* the loop's chains, from the state's other joints when it has them: ``gear/x_measured`` and
+  ``gear/v_measured`` (what the sensor delivered, beside ``gear/x`` and ``gear/v``) and
+  ``gear/u_applied`` (what the actuator delivered over the step that ended at the stamp,
+  beside the commanded ``gear/u_cmd``; ``gear/u`` adds the random load);
+* with ``units`` (:class:`gear_ros.core.units.GearUnits`): the same in physical units under
+  ``physical/`` (``x_um``, ``x_measured_um``, ``v_mm_s``, ``v_measured_mm_s``, ``u_N``,
+  ``u_applied_N``, ``u_cmd_N``, ``amplitude_um``), a third timeline ``physical_time`` (the
+  gear's own time: sim time times ``1 / omega_n``) and the scales as text (``physical/units``);
 * ``gear/amplitude``: measured amplitude (half peak-to-peak over the whole forcing periods of
   the recent window); ``gear/param_marks``: a marker on the x plot at each parameter change;
 * ``phase/trajectory`` (x against x' over the last ``phase_periods`` forcing periods) and
@@ -32,8 +40,15 @@ import rerun.blueprint as rrb
 APP_ID = 'gear_ros'
 SIM_TIME = 'sim_time'
 WALL_TIME = 'wall_time'
+PHYSICAL_TIME = 'physical_time'
 
 X, V, U, U_CMD = 'gear/x', 'gear/v', 'gear/u', 'gear/u_cmd'
+XM, VM, UA = 'gear/x_measured', 'gear/v_measured', 'gear/u_applied'
+PX, PXM, PV, PVM = ('physical/x_um', 'physical/x_measured_um', 'physical/v_mm_s',
+                    'physical/v_measured_mm_s')
+PU, PUA, PUC, PAMP = ('physical/u_N', 'physical/u_applied_N', 'physical/u_cmd_N',
+                      'physical/amplitude_um')
+UNITS_TEXT = 'physical/units'
 AMPLITUDE, MARKS = 'gear/amplitude', 'gear/param_marks'
 PHASE, TRAJECTORY, NOW = 'phase', 'phase/trajectory', 'phase/now'
 RESPONSE, ANALYTIC, MEASURED = 'response', 'response/analytic', 'response/measured'
@@ -41,8 +56,17 @@ EVENTS = 'events'
 
 _STABLE = (31, 119, 180)
 _UNSTABLE = (160, 160, 160)
-_STYLE = {X: ('x', (31, 119, 180)), V: ("x'", (255, 127, 14)), U: ('u applied', (44, 160, 44)),
-          U_CMD: ('u commanded', (150, 190, 150)), AMPLITUDE: ('amplitude', (148, 103, 189))}
+_STYLE = {X: ('x', (31, 119, 180)), V: ("x'", (255, 127, 14)),
+          U: ('u on the plant (applied + load)', (44, 160, 44)),
+          U_CMD: ('u commanded', (150, 190, 150)), AMPLITUDE: ('amplitude', (148, 103, 189)),
+          XM: ('x measured', (23, 190, 207)), VM: ("x' measured", (188, 189, 34)),
+          UA: ('u applied (actuator)', (214, 39, 40))}
+_PHYSICAL_STYLE = {PX: ('x [um]', _STYLE[X][1]), PXM: ('x measured [um]', _STYLE[XM][1]),
+                   PV: ("x' [mm/s]", _STYLE[V][1]), PVM: ("x' measured [mm/s]", _STYLE[VM][1]),
+                   PU: ('u on the plant [N]', _STYLE[U][1]),
+                   PUA: ('u applied [N]', _STYLE[UA][1]), PUC: ('u commanded [N]',
+                                                                _STYLE[U_CMD][1]),
+                   PAMP: ('amplitude [um]', _STYLE[AMPLITUDE][1])}
 _PLANT_FIELDS = frozenset(field_info(PlantParams))
 _CTRL_FIELDS = frozenset(field_info(ControllerParams))
 _SIGMA_BOUNDS = field_info(PlantParams)['sigma']['bounds']
@@ -50,18 +74,31 @@ NS = 1_000_000_000
 MAX_CHANGE_TEXT = 4000      # characters of parameter changes queued before a sample
 
 
-def default_blueprint(window_s=60.0):
-    """Return the layout: x, x', u over the last ``window_s`` of sim time; phase; response; log."""
+def default_blueprint(window_s=60.0, physical=False):
+    """
+    Return the layout: x, x', u over the last ``window_s`` of sim time; phase; response; log.
+
+    True and measured share a view, commanded and applied too; ``physical``: two more views,
+    x and the forces in um and N.
+    """
     scroll = rrb.VisibleTimeRange(
         SIM_TIME, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-float(window_s)),
         end=rrb.TimeRangeBoundary.cursor_relative())
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name='x: transmission error', origin='/',
-                           contents=[f'/{X}', f'/{AMPLITUDE}', f'/{MARKS}'], time_ranges=scroll),
-        rrb.TimeSeriesView(name="x': velocity", origin='/', contents=[f'/{V}'],
+    views = [
+        rrb.TimeSeriesView(name='x: transmission error, true and measured', origin='/',
+                           contents=[f'/{X}', f'/{XM}', f'/{AMPLITUDE}', f'/{MARKS}'],
                            time_ranges=scroll),
-        rrb.TimeSeriesView(name='u: feedback force', origin='/', contents=[f'/{U}', f'/{U_CMD}'],
-                           time_ranges=scroll))
+        rrb.TimeSeriesView(name="x': velocity, true and measured", origin='/',
+                           contents=[f'/{V}', f'/{VM}'], time_ranges=scroll),
+        rrb.TimeSeriesView(name='u: feedback force, commanded and applied', origin='/',
+                           contents=[f'/{U_CMD}', f'/{UA}', f'/{U}'], time_ranges=scroll)]
+    if physical:
+        views += [
+            rrb.TimeSeriesView(name='x [um], true and measured', origin='/',
+                               contents=[f'/{PX}', f'/{PXM}', f'/{PAMP}'], time_ranges=scroll),
+            rrb.TimeSeriesView(name='u [N], commanded and applied', origin='/',
+                               contents=[f'/{PUC}', f'/{PUA}', f'/{PU}'], time_ranges=scroll)]
+    series = rrb.Vertical(*views)
     right = rrb.Vertical(
         rrb.Spatial2DView(name="phase portrait (x, x')", origin='/', contents=[f'/{PHASE}/**']),
         rrb.Spatial2DView(name='amplitude vs detuning sigma', origin='/',
@@ -75,7 +112,7 @@ def default_blueprint(window_s=60.0):
 
 
 def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recording_id=None,
-                   blueprint=None, spawn_port=9876, footer=True):
+                   blueprint=None, spawn_port=9876, footer=True, physical=False):
     """
     Return a ``RecordingStream`` sending to a file, a gRPC viewer and/or a spawned viewer.
 
@@ -89,6 +126,7 @@ def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recordin
     minute). ``False`` keeps the sink's memory flat: the file is still a valid stream that
     the viewer and ``rerun.dataframe`` read, but ``rerun rrd verify`` wants the footer
     (``rerun rrd optimize`` adds it afterwards). Offline conversions (a bounded input) keep it.
+    ``physical``: the default blueprint gets the views in physical units.
     """
     if not (save or connect or spawn):
         raise ValueError('choose a sink: save to a file, connect to a viewer URL, or spawn one')
@@ -103,7 +141,8 @@ def open_recording(save=None, connect=None, spawn=False, app_id=APP_ID, recordin
             sinks.append(rr.GrpcSink(connect))
         if save:
             sinks.append(rr.FileSink(str(save), write_footer=bool(footer)))
-        rec.set_sinks(*sinks, default_blueprint=blueprint or default_blueprint())
+        rec.set_sinks(*sinks, default_blueprint=blueprint or default_blueprint(
+            physical=physical))
     except (RuntimeError, OSError) as exc:
         raise ValueError(' '.join(str(exc).split())) from None
     return rec
@@ -115,10 +154,15 @@ def close_recording(rec, timeout_s=30.0):
     rec.disconnect()
 
 
-def _times(t_ns, wall_ns):
-    return [rr.TimeColumn(SIM_TIME, duration=np.asarray(t_ns, np.int64).view('timedelta64[ns]')),
-            rr.TimeColumn(WALL_TIME,
-                          timestamp=np.asarray(wall_ns, np.int64).view('datetime64[ns]'))]
+def _times(t_ns, wall_ns, units=None):
+    t_ns = np.asarray(t_ns, np.int64)
+    columns = [rr.TimeColumn(SIM_TIME, duration=t_ns.view('timedelta64[ns]')),
+               rr.TimeColumn(WALL_TIME,
+                             timestamp=np.asarray(wall_ns, np.int64).view('datetime64[ns]'))]
+    if units is not None:
+        physical = np.rint(t_ns * units.time).astype(np.int64)
+        columns.append(rr.TimeColumn(PHYSICAL_TIME, duration=physical.view('timedelta64[ns]')))
+    return columns
 
 
 def _strips_array(x, y, picks):
@@ -178,13 +222,17 @@ class RerunSink:
     samples for the phase portrait and the amplitude, and the text of the parameter changes not
     logged yet (``MAX_CHANGE_TEXT`` characters). The recording's own memory is the sink's
     choice (see :func:`open_recording`, ``footer``).
+
+    ``units``: a :class:`gear_ros.core.units.GearUnits` to log every series in physical units
+    too (module doc); None logs the dimensionless ones only.
     """
 
     def __init__(self, rec, plant=None, ctrl=None, *, phase_periods=3.0, phase_points=1500,
                  phase_interval_s=None, phase_max_per_batch=None, flush_interval_s=0.05,
                  batch_size=500, sigma_range=(-0.4, 0.4), sigma_points=801, variant='study',
-                 clock=time.monotonic, wall_clock=time.time_ns):
+                 clock=time.monotonic, wall_clock=time.time_ns, units=None):
         self._rec = rec
+        self.units = units
         self.plant = PlantParams() if plant is None else plant
         self.ctrl = ControllerParams() if ctrl is None else ctrl
         self.phase_periods = float(phase_periods)
@@ -198,7 +246,7 @@ class RerunSink:
         self.variant = variant
         self._clock = clock
         self._wall_clock = wall_clock
-        self._state = ([], [], [], [], [])       # t, x, v, u, wall
+        self._state = ([], [], [], [], [], [], [], [])  # t, x, v, u, wall, xm, vm, u_applied
         self._force = ([], [], [])               # t, u, wall
         self._last_flush = clock()
         self._change = ('initial parameters: plant ' + _describe(self.plant)
@@ -221,6 +269,15 @@ class RerunSink:
         rec.log(MARKS, rr.SeriesPoints(names='parameter change', colors=[(214, 39, 40)],
                                        markers='cross', marker_sizes=8.0), static=True)
         rec.log(PHASE, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        u = self.units
+        if u is not None:
+            for entity, (name, color) in _PHYSICAL_STYLE.items():
+                rec.log(entity, rr.SeriesLines(names=name, colors=[color]), static=True)
+            rec.log(UNITS_TEXT, rr.TextDocument(
+                f'x = 1 is {u.length * 1e6:.6g} um (backlash b); one sim second is '
+                f'{u.time * 1e6:.6g} us of the gear (1 / omega_n, omega_n = '
+                f'{u.omega_n:.6g} rad/s, {u.omega_n / (2.0 * math.pi):.6g} Hz); u = 1 is '
+                f'{u.force:.6g} N (k0 b); equivalent mass {u.m_e:.4g} kg.'), static=True)
 
     # --- parameters ---------------------------------------------------------------------------
 
@@ -306,21 +363,39 @@ class RerunSink:
 
     # --- batched path -------------------------------------------------------------------------
 
-    def log_samples(self, t_ns, x, v, u, wall_ns=None):
-        """Log state samples (arrays of equal length; ``t_ns`` sim time in ns)."""
+    def log_samples(self, t_ns, x, v, u, wall_ns=None, xm=None, vm=None, u_applied=None):
+        """
+        Log state samples (arrays of equal length; ``t_ns`` sim time in ns).
+
+        ``xm``, ``vm``, ``u_applied``: the state's measured joint and actuator force (None or
+        NaN where the recording has none: nothing is logged for a series that is all NaN).
+        """
         t = np.asarray(t_ns, dtype=np.int64).ravel()
         x, v, u = (np.asarray(a, dtype=np.float64).ravel() for a in (x, v, u))
         n = t.size
-        if not (x.size == v.size == u.size == n):
-            raise ValueError(f'sample arrays differ in length: t {n}, x {x.size}, v {v.size}, '
-                             f'u {u.size}')
+        extra = [(name, np.asarray(a, dtype=np.float64).ravel())
+                 for name, a in (('xm', xm), ('vm', vm), ('u_applied', u_applied))
+                 if a is not None]
+        sizes = [('x', x.size), ('v', v.size), ('u', u.size)] + [(k, a.size) for k, a in extra]
+        if any(size != n for _, size in sizes):
+            raise ValueError(f'sample arrays differ in length: t {n}, '
+                             + ', '.join(f'{k} {size}' for k, size in sizes))
         if n == 0:
             return
         wall = self._wall_array(wall_ns, n)
         if self._change is not None:
             self._emit_change(t[0], wall[0], x[0])
-        index = _times(t, wall)
-        for entity, values in ((X, x), (V, v), (U, u)):
+        index = _times(t, wall, self.units)
+        extra = dict(extra)
+        series = [(X, x), (V, v), (U, u)] + [
+            (entity, extra[key]) for entity, key in ((XM, 'xm'), (VM, 'vm'), (UA, 'u_applied'))
+            if key in extra and np.isfinite(extra[key]).any()]
+        u_ = self.units
+        if u_ is not None:
+            scale = {X: (PX, u_.um), XM: (PXM, u_.um), V: (PV, u_.mm_per_s),
+                     VM: (PVM, u_.mm_per_s), U: (PU, u_.newton), UA: (PUA, u_.newton)}
+            series += [(scale[e][0], scale[e][1](values)) for e, values in series]
+        for entity, values in series:
             self._rec.send_columns(entity, indexes=index,
                                    columns=rr.Scalars.columns(scalars=values))
         self.samples += n
@@ -337,8 +412,11 @@ class RerunSink:
         if t.size == 0:
             return
         wall = self._wall_array(wall_ns, t.size)
-        self._rec.send_columns(U_CMD, indexes=_times(t, wall),
-                               columns=rr.Scalars.columns(scalars=u))
+        index = _times(t, wall, self.units)
+        self._rec.send_columns(U_CMD, indexes=index, columns=rr.Scalars.columns(scalars=u))
+        if self.units is not None:
+            self._rec.send_columns(PUC, indexes=index,
+                                   columns=rr.Scalars.columns(scalars=self.units.newton(u)))
         self.forces += t.size
 
     def _wall_array(self, wall_ns, n):
@@ -373,16 +451,19 @@ class RerunSink:
                 picks.append(np.arange(b - 1, a - 1, -step)[::-1])   # newest point included
                 if wt[b - 1] - wt[a] >= period_ns and b - a >= 2:
                     amps[i] = steady_amplitude(wt[a:b] * 1e-9, wx[a:b], period)[0]
-            index = _times(t[upd], wall[upd])
+            index = _times(t[upd], wall[upd], self.units)
             self._rec.send_columns(TRAJECTORY, indexes=index, columns=rr.LineStrips2D.columns(
                 strips=_strips_array(wx, wv, picks)))
             self._rec.send_columns(NOW, indexes=index, columns=rr.Points2D.columns(
                 positions=np.column_stack((x[upd], v[upd]))))
             ok = np.isfinite(amps)
             if ok.any():
-                index = _times(t[upd][ok], wall[upd][ok])
+                index = _times(t[upd][ok], wall[upd][ok], self.units)
                 self._rec.send_columns(AMPLITUDE, indexes=index,
                                        columns=rr.Scalars.columns(scalars=amps[ok]))
+                if self.units is not None:
+                    self._rec.send_columns(PAMP, indexes=index, columns=rr.Scalars.columns(
+                        scalars=self.units.um(amps[ok])))
                 sig = np.full(int(ok.sum()), self.plant.sigma)
                 self._rec.send_columns(MEASURED, indexes=index, columns=rr.Points2D.columns(
                     positions=np.column_stack((sig, amps[ok])),
@@ -395,10 +476,12 @@ class RerunSink:
 
     # --- per-message path ---------------------------------------------------------------------
 
-    def add_sample(self, t_ns, x, v, u, wall_ns=None):
+    def add_sample(self, t_ns, x, v, u, wall_ns=None, xm=math.nan, vm=math.nan,
+                   u_applied=math.nan):
         """Buffer one state sample; flush when the batch is full or the interval has passed."""
         for buf, value in zip(self._state, (t_ns, x, v, u,
-                                            self._wall_clock() if wall_ns is None else wall_ns)):
+                                            self._wall_clock() if wall_ns is None else wall_ns,
+                                            xm, vm, u_applied)):
             buf.append(value)
         self.flush_if_due()
 
@@ -425,9 +508,9 @@ class RerunSink:
 
     def _flush_state(self):
         if self._state[0]:
-            t, x, v, u, wall = self._state
-            self._state = ([], [], [], [], [])
-            self.log_samples(t, x, v, u, wall)
+            t, x, v, u, wall, xm, vm, ua = self._state
+            self._state = ([], [], [], [], [], [], [], [])
+            self.log_samples(t, x, v, u, wall, xm=xm, vm=vm, u_applied=ua)
 
     def flush(self):
         """Log everything buffered now."""

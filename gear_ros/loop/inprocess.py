@@ -48,6 +48,7 @@ class InProcessLoop:
         self._seq = itertools.count()
         self.states = []
         self.measured = []                       # (k, xm, vm, command held over step k - 1)
+        self.applied = []                        # (k, actuator force held over step k - 1)
         self.logs = []
         self.stop = threading.Event()
         self._draining = False
@@ -75,9 +76,10 @@ class InProcessLoop:
                 return end
         return t
 
-    def _on_publish(self, k, x, v, u, xm, vm, u_cmd):
+    def _on_publish(self, k, x, v, u, xm, vm, u_cmd, u_applied):
         self.states.append((k, x, v, u))
         self.measured.append((k, xm, vm, u_cmd))
+        self.applied.append((k, u_applied))
         if self.controller is not None:
             self._push(self.clock.now() + self.state_latency, 'state',
                        (k, xm, vm, self.plant.identity))

@@ -87,8 +87,9 @@ class PlantLoop:
     """
     The plant's step loop (see the module doc).
 
-    ``publish(k, x, v, u, xm, vm, u_cmd)``: send the state at step ``k`` (``u``: the force
-    held over the step that ended there, ``u_cmd`` the command behind it, both 0 at a start;
+    ``publish(k, x, v, u, xm, vm, u_cmd, u_applied)``: send the state at step ``k`` (``u``: the
+    force held over the step that ended there, ``u_cmd`` the command behind it, ``u_applied``
+    what the actuator delivered for it (``u`` minus the random load), all 0 at a start;
     ``xm, vm``: the sensor's measurement of the state, what the controller gets).
     ``chains``: ``(SensorParams, ActuatorParams, LoadParams, seed)``, None for ideal ones.
     ``poll()``: hand every command queued by the transport to :meth:`accept` (realtime and
@@ -149,6 +150,7 @@ class PlantLoop:
                                   mesh_harmonics=self.chains.mesh_harmonics)
         self._measured = (-1, 0.0, 0.0)      # (step, xm, vm) of the last measurement
         self._u_cmd = 0.0                    # the command held over the last step
+        self._u_applied = 0.0                # what the actuator delivered for it
 
     # ---- inputs (any thread) ----
     def set_chains(self, sensor=None, actuator=None, load=None):
@@ -283,7 +285,8 @@ class PlantLoop:
             xm, vm, _ = self.chains.measure(k, x, v)
             self._measured = (k, xm, vm)
         _, xm, vm = self._measured
-        self._publish_cb(k, x, v, u, xm, vm, self._u_cmd if k else 0.0)
+        self._publish_cb(k, x, v, u, xm, vm, self._u_cmd if k else 0.0,
+                         self._u_applied if k else 0.0)
         self._published = s.k
         self._last_progress = self.clock.now()
 
@@ -317,6 +320,7 @@ class PlantLoop:
             self._measured = (k,) + self.chains.measure(k, self.stepper.x, self.stepper.v)[:2]
         self._u_cmd = u_cmd
         self.stepper.step(self.chains.force(k, u_cmd))
+        self._u_applied = self.chains.u_applied
         if self.stepper.status != 'running':
             self._log('error', f'{self.stepper.message}; integration stopped (reset with '
                       '~/reset or a parameter change)')

@@ -60,7 +60,7 @@ def mulhilo_split(a, b):
     return hi, a * b
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def philox4x64(c0, c1, c2, c3, k0, k1):
     """
     Philox4x64-10 block function.
@@ -94,7 +94,7 @@ def to_unit(w):
     return ((w >> _S11) + np.uint64(1)) * _2M53
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def uniforms(seed, stream, step, block):
     """Return four uniforms in ``(0, 1]`` keyed by ``(seed, stream, step, block)``."""
     w0, w1, w2, w3 = philox4x64(np.uint64(step), np.uint64(block), np.uint64(0),
@@ -110,7 +110,7 @@ def box_muller(u1, u2):
     return r * math.cos(a), r * math.sin(a)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def normals(seed, stream, step, block):
     """Return four standard normals keyed by ``(seed, stream, step, block)`` (Box-Muller)."""
     u0, u1, u2, u3 = uniforms(seed, stream, step, block)

@@ -5,12 +5,16 @@ Stamps are sim time: one second of stamp is one unit of the model's dimensionles
 step ``k`` of size ``dt`` is stamped ``round(k * dt * 1e9)`` ns (see :func:`stamp_ns`), so
 nodes match messages to steps by index, ``k = round(stamp_ns / (dt * 1e9))``.
 
-``/gear/state`` (``sensor_msgs/JointState``, joints ``gear_mesh`` and ``gear_mesh/measured``),
-stamped ``t_k``: ``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``, ``effort[0]`` = the force
-the plant held over the step that *ended* at ``t_k``, i.e. over ``[t_k - dt, t_k)`` (0 for the
-first state after a start or reset: the applied force plus the random load); ``position[1]``,
-``velocity[1]``: the sensor's measurement of the state (the controller's input; equal to the
-state with the ideal sensor), ``effort[1]``: the command behind ``effort[0]``. The state is
+``/gear/state`` (``sensor_msgs/JointState``, joints ``gear_mesh``, ``gear_mesh/measured`` and
+``gear_mesh/actuator``), stamped ``t_k``: ``position[0] = x(t_k)``, ``velocity[0] = x'(t_k)``,
+``effort[0]`` = the force the plant held over the step that *ended* at ``t_k``, i.e. over
+``[t_k - dt, t_k)`` (0 for the first state after a start or reset: the applied force plus the
+random load); ``position[1]``, ``velocity[1]``: the sensor's measurement of the state (the
+controller's input; equal to the state with the ideal sensor), ``effort[1]``: the command
+behind ``effort[0]``; ``effort[2]``: what the actuator chain delivered for that command over the
+same step (``effort[0] - effort[2]`` is the random load), ``position[2]`` and ``velocity[2]``
+NaN (not measured). Readers that know only the first two joints (or one) read them as
+before; states without the third joint come from an older plant. The state is
 published when ``t_k`` is reached, before the force for the step starting at ``t_k`` is known
 (a controller without lookahead needs ``x(t_k)`` to compute it), so the force applied over
 ``[t_k, t_k + dt)`` is the ``effort`` of the next state.
@@ -29,7 +33,7 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from gear_ros.topics import JOINT_NAME, MEASURED_JOINT
+from gear_ros.topics import ACTUATOR_JOINT, JOINT_NAME, MEASURED_JOINT
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -79,8 +83,10 @@ class PlantMessages:
     """Pre-built ``/clock``, ``/gear/state`` and ``/gear/transmission_error`` messages."""
 
     def __init__(self):
-        self.state = JointState(name=[JOINT_NAME, MEASURED_JOINT], position=[0.0, 0.0],
-                                velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        nan = math.nan
+        self.state = JointState(name=[JOINT_NAME, MEASURED_JOINT, ACTUATOR_JOINT],
+                                position=[0.0, 0.0, nan], velocity=[0.0, 0.0, nan],
+                                effort=[0.0, 0.0, 0.0])
         self.te = Float64()
         self.clock = Clock()
         self._position = self.state.position          # array('d') views: set in place
@@ -91,7 +97,7 @@ class PlantMessages:
         """Name the plant run in every state from now on (``header.frame_id``)."""
         self.state.header.frame_id = text
 
-    def fill(self, ns, x, v, u, xm, vm, u_cmd):
+    def fill(self, ns, x, v, u, xm, vm, u_cmd, u_applied):
         """Set every message to the state at ``ns``, its measurement and forces (module doc)."""
         sec, nanosec = divmod(ns, _NS)
         stamp = self.state.header.stamp
@@ -107,6 +113,7 @@ class PlantMessages:
         velocity[1] = vm
         effort[0] = u
         effort[1] = u_cmd
+        effort[2] = u_applied
         self.te.data = x
 
 
@@ -162,6 +169,25 @@ def measurement_from_msg(msg):
     if not (math.isfinite(xm) and math.isfinite(vm)):
         return None
     return ns_of(msg.header.stamp), xm, vm
+
+
+def chain_values_from_msg(msg):
+    """
+    Return ``(xm, vm, u_applied)`` of a state: its measured and actuator joints by name.
+
+    NaN for a joint the state does not have (an older plant, a hand-made state).
+    """
+    names = list(msg.name)
+    xm = vm = ua = math.nan
+    if MEASURED_JOINT in names:
+        i = names.index(MEASURED_JOINT)
+        if len(msg.position) > i and len(msg.velocity) > i:
+            xm, vm = float(msg.position[i]), float(msg.velocity[i])
+    if ACTUATOR_JOINT in names:
+        i = names.index(ACTUATOR_JOINT)
+        if len(msg.effort) > i:
+            ua = float(msg.effort[i])
+    return xm, vm, ua
 
 
 def force_from_msg(msg):

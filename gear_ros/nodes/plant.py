@@ -174,12 +174,13 @@ class PlantNode(Node):
         return super().destroy_node()
 
     # ---- ROS side of the loop's callbacks ----
-    def _publish(self, k, x, v, u, xm, vm, u_cmd):
+    def _publish(self, k, x, v, u, xm, vm, u_cmd, u_applied):
         identity = self.loop.identity
         if identity is not self._identity:
             self._identity = identity
             self._msgs.set_identity(identity.encode())
-        self._msgs.fill(conversions.stamp_ns(k, self._dt), x, v, u, xm, vm, u_cmd)
+        self._msgs.fill(conversions.stamp_ns(k, self._dt), x, v, u, xm, vm, u_cmd,
+                        u_applied)
         if self.loop.timing.publish_clock:
             self._clock_pub.publish(self._msgs.clock)
         self._state_pub.publish(self._msgs.state)

@@ -1,8 +1,12 @@
 """
 Rerun bridge node: live gear topics and parameter changes -> :class:`RerunSink`.
 
-``ros2 run gear_ros rerun_bridge [--save FILE.rrd | --connect URL | --spawn] [--ros-args ...]``
-(default ``--save out/gear.rrd``). The file is complete on Ctrl-C, SIGTERM and SIGHUP.
+``ros2 run gear_ros rerun_bridge [--save FILE.rrd | --connect URL | --spawn] [--units]
+[--face-width-mm MM] [--ros-args ...]`` (default ``--save out/gear.rrd``). The file is complete
+on Ctrl-C, SIGTERM and SIGHUP. It shows the true state beside the measured one and the
+commanded force beside the applied one (the state's ``gear_mesh/measured`` and
+``gear_mesh/actuator`` joints); ``--units`` adds every series in um, mm/s and N and a
+``physical_time`` timeline (:mod:`gear_ros.io.rerun_sink`).
 
 Memory stays flat however long it runs: the sink keeps one batch and a few forcing periods
 (:class:`gear_ros.io.rerun_sink.RerunSink`), and the ``.rrd`` is written without Rerun's footer,
@@ -46,11 +50,11 @@ class RerunBridgeNode(Node):
     """Subscribe to the gear state, the commanded force and ``/parameter_events``."""
 
     def __init__(self, rec, plant=None, ctrl=None, flush_interval_s=0.05, batch_size=500,
-                 phase_interval_s=0.2, **kwargs):
+                 phase_interval_s=0.2, units=None, **kwargs):
         super().__init__('gear_rerun_bridge', **kwargs)
         self._sink = RerunSink(rec, plant, ctrl, flush_interval_s=flush_interval_s,
                                batch_size=batch_size, phase_interval_s=phase_interval_s,
-                               phase_max_per_batch=1, phase_points=1000)
+                               phase_max_per_batch=1, phase_points=1000, units=units)
         self.dropped = 0                     # messages without a finite x, x' (or u)
         self._state_sub = self.create_subscription(
             conversions.STATE_MSG, topics.STATE, self._on_state, BRIDGE_QOS)
@@ -72,7 +76,8 @@ class RerunBridgeNode(Node):
         if state is None:
             self.dropped += 1
             return
-        self._sink.add_sample(*state, time.time_ns())
+        xm, vm, ua = conversions.chain_values_from_msg(msg)
+        self._sink.add_sample(*state, time.time_ns(), xm=xm, vm=vm, u_applied=ua)
 
     def _on_force(self, msg):
         force = conversions.force_from_msg(msg)
@@ -110,6 +115,11 @@ def build_parser():
     parser.add_argument('--footer', action='store_true',
                         help='end the .rrd with a chunk manifest (kept in memory until the end: '
                              'about 10 MB per minute live; default off, memory stays flat)')
+    parser.add_argument('--units', action='store_true',
+                        help='also log every series in physical units (um, mm/s, N) from the '
+                             'study\'s gear data (20 mm face width, steel)')
+    parser.add_argument('--face-width-mm', type=float, metavar='MM',
+                        help='face width for the physical scales (implies --units)')
     parser.add_argument('--scenario', help='initial parameters until /parameter_events say '
                         'otherwise (name or YAML file; default: the study baseline)')
     return parser
@@ -137,12 +147,21 @@ def main(args=None):
             plant, ctrl = load_scenario(opts.scenario)
         except (ValueError, OSError) as exc:
             parser.error(f'--scenario {opts.scenario}: {exc}')
+    units = None
+    if opts.units or opts.face_width_mm is not None:
+        from gear_ros.core.units import GearUnits
+        try:
+            units = GearUnits.from_gear(**({} if opts.face_width_mm is None else {
+                'face_width': opts.face_width_mm * 1e-3}))
+        except ValueError as exc:
+            parser.error(f'--face-width-mm {opts.face_width_mm:g}: {exc}')
     try:
         rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn,
-                             footer=opts.footer)
+                             footer=opts.footer, physical=units is not None)
     except ValueError as exc:
         parser.error(str(exc))
-    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, context=context), argv,
+    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, units=units,
+                                                       context=context), argv,
                        'rerun_bridge', on_exit=lambda node: close_recording(rec))
 
 

@@ -10,8 +10,10 @@ Benchmark the sensor/actuator/load chains: cost per step and the Monte Carlo.
 3. A 100-seed Monte Carlo of 200 forcing periods with the lab preset (numba ``prange`` over
    seeds, all cores). Target: <= 5 s.
 
-Timings are best of ``--repeats`` (wall and CPU); the machine is shared, so the load average
-is printed with each table and the ratios are the figures to trust.
+Timings are the best of ``--repeats`` over two interleaved rounds, wall and CPU taken
+separately (the CPU time of this process is the core cost; on the shared 2-core machine the
+wall time also holds the waits for a core). The load average is printed with each table and the
+ratios are the figures to trust.
 """
 import argparse
 import math
@@ -34,9 +36,8 @@ def _best(fn, repeats):
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        wall = time.perf_counter() - t0
-        if wall < best:
-            best, cpu = wall, time.process_time() - c0
+        best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
     return best, cpu
 
 
@@ -75,13 +76,17 @@ def main(argv=None):
             rows.append((name, wall, cpu))
     best = {}
     for name, wall, cpu in rows:
-        if name not in best or wall < best[name][0]:
-            best[name] = (wall, cpu)
-    ref = best[cases[0][0]][0]
-    print(f'{"case":36s} {"us/step":>8s} {"cpu us":>8s} {"ratio":>6s}')
+        old = best.get(name, (math.inf, math.inf))
+        best[name] = (min(old[0], wall), min(old[1], cpu))
+    ref_wall, ref_cpu = best[cases[0][0]]
+    print(f'{"case":36s} {"wall us":>8s} {"cpu us":>8s} {"ratio":>6s} {"cpu ratio":>9s}')
     for name, _ in cases:
         wall, cpu = best[name]
-        print(f'{name:36s} {wall / n * 1e6:8.3f} {cpu / n * 1e6:8.3f} {wall / ref:6.2f}')
+        print(f'{name:36s} {wall / n * 1e6:8.3f} {cpu / n * 1e6:8.3f} {wall / ref_wall:6.2f} '
+              f'{cpu / ref_cpu:9.2f}')
+    worst = max(best[name][1] for name, chains in cases if chains is not None) / n * 1e6
+    print(f'target: all chains on <= 0.3 us per step (CPU): '
+          f'{"met" if worst <= 0.3 else "NOT met"} (worst {worst:.3f}; load average {_load()})')
 
     chains = PlantChains(plant, *lab, seed=1)
     chains.measure(0, 0.1, 0.0)               # compile (or load the cache) before timing

@@ -260,3 +260,45 @@ def test_bad_face_width_is_one_line_exit_2(lab_mcap, capsys):
         assert exc.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and 'face_width' in err[0]
+
+
+def test_the_live_bridge_path_logs_the_chain_series(lab_run, tmp_path):
+    # What the rerun_bridge node does per message: conversions -> RerunSink.add_sample.
+    from gear_ros.io.rerun_sink import close_recording, open_recording, RerunSink
+    from gear_ros.nodes.conversions import (chain_values_from_msg, PlantMessages, stamp_ns,
+                                            state_from_msg)
+    plant, ref = lab_run
+    units = GearUnits.from_gear()
+    out = tmp_path / 'live.rrd'
+    rec = open_recording(save=out, physical=True)
+    sink = RerunSink(rec, plant, batch_size=64, units=units, clock=lambda: 0.0)
+    msgs = PlantMessages()
+    n = 300
+    for k in range(n):
+        msgs.fill(stamp_ns(k, plant.dt), ref.x[k], ref.v[k], ref.u[k], ref.x_measured[k],
+                  ref.v_measured[k], ref.u_command[k], ref.u_applied[k])
+        xm, vm, ua = chain_values_from_msg(msgs.state)
+        sink.add_sample(*state_from_msg(msgs.state), WALL0 + k, xm=xm, vm=vm, u_applied=ua)
+    sink.flush()
+    close_recording(rec)
+    for entity, want in (('/gear/x_measured', ref.x_measured[:n]),
+                         ('/gear/v_measured', ref.v_measured[:n]),
+                         ('/gear/u_applied', ref.u_applied[:n]),
+                         ('/physical/u_applied_N', units.newton(ref.u_applied[:n])),
+                         ('/physical/v_measured_mm_s', units.mm_per_s(ref.v_measured[:n]))):
+        _, _, values = read_scalars(out, entity)
+        np.testing.assert_array_equal(values, want, err_msg=entity)
+
+
+def test_chain_values_of_older_or_hand_made_states_are_nan():
+    from gear_ros.nodes.conversions import chain_values_from_msg
+    from sensor_msgs.msg import JointState
+    old = JointState(name=[topics.JOINT_NAME], position=[0.5], velocity=[0.1], effort=[0.2])
+    assert all(math.isnan(a) for a in chain_values_from_msg(old))
+    two = JointState(name=[topics.JOINT_NAME, topics.MEASURED_JOINT], position=[0.5, 0.4],
+                     velocity=[0.1, 0.2], effort=[0.2, 0.3])
+    xm, vm, ua = chain_values_from_msg(two)
+    assert (xm, vm) == (0.4, 0.2) and math.isnan(ua)
+    other = JointState(name=['a', 'b', 'c'], position=[1.0, 2.0, 3.0],
+                       velocity=[1.0, 2.0, 3.0], effort=[1.0, 2.0, 3.0])
+    assert all(math.isnan(a) for a in chain_values_from_msg(other))

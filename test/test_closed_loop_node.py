@@ -466,6 +466,10 @@ def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
     assert np.array_equal(effort[1:], (ref.u_applied + ref.load)[:n])
     command = np.array([states[k + 1].effort[1] for k in range(n)])
     assert np.array_equal(command, ref.u_command[:n])
+    applied = np.array([states[k + 1].effort[2] for k in range(n)])
+    assert np.array_equal(applied, ref.u_applied[:n]) and not np.array_equal(applied, command)
+    assert list(states[1].name) == [topics.JOINT_NAME, topics.MEASURED_JOINT,
+                                    topics.ACTUATOR_JOINT]
 
 
 def test_a_stray_state_from_ros2_topic_pub_changes_nothing(ros_context):

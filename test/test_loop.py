@@ -7,6 +7,7 @@ Everything here is exact: the plant and controller loops of the nodes run in one
 200 steps per second: one step every 5 ms; the optimal scenario's shorter delay (T/4) is 46
 steps, the automatic lookahead (230 ms).
 """
+import math
 import threading
 
 from gear_ros.core import load_scenario, solve, with_updates
@@ -482,6 +483,30 @@ def test_lockstep_with_the_chains_is_the_offline_loop_bit_for_bit(optimal, name)
     u_cmd = np.array([measured[i + 1][2] for i in range(1500)])
     assert np.array_equal(u_cmd, ref.u_command[:1500])
     assert np.array_equal(u[1:], (ref.u_applied + ref.load)[:1500])   # ... nor the actuator
+    applied = dict(loop.applied)                    # published beside the total (joint 3)
+    assert np.array_equal([applied[i + 1] for i in range(1500)], ref.u_applied[:1500])
+    assert applied[0] == 0.0
+
+
+def test_the_diagnostics_count_the_sensor_samples_and_dropouts(optimal):
+    # What tells a user (and bench_loop) that the chains are on: the lab sensor samples at
+    # 50 kHz, about one plant step in 23; the degraded one also loses 1 % of its samples.
+    from gear_ros.loop.presets import preset
+    plant, ctrl = optimal
+    counts = {}
+    for name in ('ideal', 'lab', 'degraded'):
+        loop = InProcessLoop(plant, ctrl, PlantTiming(mode='lockstep', wait_for_subscribers=0),
+                             chains=preset(name) + (7,))
+        loop.run_lockstep(3000)
+        _, _, values = loop.plant.diagnostics()
+        counts[name] = (values['sensor_samples_total'], values['sensor_dropped_total'],
+                        loop.plant.chains.sensor.samples, loop.plant.k)
+    assert counts['ideal'][0] == counts['ideal'][3] + 1 and counts['ideal'][1] == 0
+    steps = counts['lab'][3]
+    ratio = preset('lab')[0].rate * plant.dt
+    assert counts['lab'][0] == math.floor(steps * ratio) + 1 and counts['lab'][1] == 0
+    assert 0 < counts['degraded'][1] < counts['degraded'][0]
+    assert all(c[0] == c[2] for c in counts.values())
 
 
 def test_realtime_with_the_chains_and_lookahead_is_the_offline_loop(optimal):

@@ -517,4 +517,6 @@ class PlantLoop:
         }
         totals = {**self.stats, **{k: v for k, v in c.stats.items() if k not in ('late',)}}
         values.update({f'{k}_total': v for k, v in totals.items()})
+        values['sensor_samples_total'] = self.chains.sensor.samples     # the chains at work
+        values['sensor_dropped_total'] = self.chains.dropped
         return level, message, values

@@ -118,7 +118,8 @@ def run_case(label, mode, rate, controller_params, seconds, log_dir, loop_cpus='
             'overruns': int(end['overruns_total']) - int(start['overruns_total']),
             'paused': float(end['paused_ms_total']) - float(start['paused_ms_total']),
             'behind': behind, 'codes': codes,
-            'sensor_samples': int(end['sensor_samples_total']) - int(start['sensor_samples_total'])}
+            'sensor_samples': (int(end['sensor_samples_total'])
+                               - int(start['sensor_samples_total']))}
 
 
 def print_table(rows):
@@ -155,7 +156,8 @@ def main(argv=None):
                                  plant_params, args.domain))
             print(f'  done: {label}', file=sys.stderr)
     print(f'closed loop, baseline scenario, dt = {load_scenario("baseline")[0].dt:g}, '
-          f'{args.seconds:g} s per case, executor {os.environ.get("GEAR_ROS_EXECUTOR", "events")}, '
+          f'{args.seconds:g} s per case, executor '
+          f'{os.environ.get("GEAR_ROS_EXECUTOR", "events")}, '
           f'load average {load_before} before, {_load()} after ({os.cpu_count()} cores)')
     print_table(rows)
     ok_rt = next((r for r in rows if r['case'] == 'realtime 1 kHz' and 'error' not in r), None)

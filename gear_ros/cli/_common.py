@@ -116,7 +116,7 @@ def verb_args(module, **values):
 def add_units_arguments(parser):
     """``--units`` and ``--face-width-mm MM``: show physical units beside the dimensionless."""
     parser.add_argument('--units', action='store_true',
-                        help='also show physical units (um, ms, Hz, N) from the study\'s gear '
+                        help="also show physical units (um, ms, Hz, N) from the study's gear "
                              'data, 20 mm face width, steel (gear_ros.core.units)')
     parser.add_argument('--face-width-mm', type=float, metavar='MM',
                         help='face width for the physical scales (the study gives none; '

@@ -15,8 +15,8 @@ from gear_ros.cli._common import add_units_arguments, units_from_args
 from gear_ros.io import bag_io
 
 # What each joint of a state holds (gear_ros.nodes.conversions).
-JOINTS = {topics.JOINT_NAME: 'true state: x, x\', effort = force on the plant (applied + load)',
-          topics.MEASURED_JOINT: 'sensor: measured x, x\' (the controller\'s input), effort = '
+JOINTS = {topics.JOINT_NAME: "true state: x, x', effort = force on the plant (applied + load)",
+          topics.MEASURED_JOINT: "sensor: measured x, x' (the controller's input), effort = "
                                  'command',
           topics.ACTUATOR_JOINT: 'actuator: effort = applied force'}
 

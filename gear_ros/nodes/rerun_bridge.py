@@ -117,7 +117,7 @@ def build_parser():
                              'about 10 MB per minute live; default off, memory stays flat)')
     parser.add_argument('--units', action='store_true',
                         help='also log every series in physical units (um, mm/s, N) from the '
-                             'study\'s gear data (20 mm face width, steel)')
+                             "study's gear data (20 mm face width, steel)")
     parser.add_argument('--face-width-mm', type=float, metavar='MM',
                         help='face width for the physical scales (implies --units)')
     parser.add_argument('--scenario', help='initial parameters until /parameter_events say '

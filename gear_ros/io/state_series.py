@@ -13,8 +13,8 @@ hand-made state with other joints gives NaN rather than a wrong series.
 from dataclasses import dataclass
 import math
 
-from gear_ros import topics
 from gear_ros.io import bag_io
+from gear_ros.topics import ACTUATOR_JOINT, MEASURED_JOINT, STATE
 import numpy as np
 
 SERIES = ('x', 'v', 'u', 'x_measured', 'v_measured', 'u_command', 'u_applied')
@@ -73,8 +73,8 @@ def state_row(msg):
     if not len(msg.position):
         return None
     names = list(msg.name)
-    im = names.index(topics.MEASURED_JOINT) if topics.MEASURED_JOINT in names else -1
-    ia = names.index(topics.ACTUATOR_JOINT) if topics.ACTUATOR_JOINT in names else -1
+    im = names.index(MEASURED_JOINT) if MEASURED_JOINT in names else -1
+    ia = names.index(ACTUATOR_JOINT) if ACTUATOR_JOINT in names else -1
     nan = math.nan
     t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
     return (t, float(msg.position[0]), _at(msg.velocity, 0), _at(msg.effort, 0),
@@ -85,7 +85,7 @@ def state_row(msg):
 def read_state_series(path):
     """Return the :class:`StateSeries` of ``/gear/state`` in ``path`` (raises BagError)."""
     log, rows = [], []
-    for m in bag_io.iter_messages(path, topics=[topics.STATE]):
+    for m in bag_io.iter_messages(path, topics=[STATE]):
         row = state_row(m.message)
         if row is not None:
             log.append(m.log_time_ns)

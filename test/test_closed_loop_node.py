@@ -442,7 +442,7 @@ def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
         f'(available: {",".join(map(str, sorted(os.sched_getaffinity(0))))})']
 
 
-def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
+def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context, tmp_path):
     # Sensor, actuator and load in the loop over DDS: the plant measures, the controller gets
     # only the measurement, the plant holds actuator + load; the same as solve_loop.
     from dataclasses import fields
@@ -470,6 +470,20 @@ def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
     assert np.array_equal(applied, ref.u_applied[:n]) and not np.array_equal(applied, command)
     assert list(states[1].name) == [topics.JOINT_NAME, topics.MEASURED_JOINT,
                                     topics.ACTUATOR_JOINT]
+    # The states as received, recorded raw (what the recorder writes), read back by the verbs.
+    from gear_ros.cli import to_rerun
+    from gear_ros.io import bag_io
+    from gear_ros.io.state_series import read_state_series
+    from rclpy.serialization import serialize_message
+    path = tmp_path / 'lab.mcap'
+    with bag_io.Ros2McapWriter(path) as w:
+        w.add_topic(topics.STATE, to_rerun.JOINT_STATE)
+        for k in range(n + 1):
+            w.write(topics.STATE, serialize_message(states[k]), 1_000_000 * (k + 1))
+    series = read_state_series(path)
+    fast = to_rerun.read_run(path, 'rerun')
+    for xm, ua in ((series.x_measured, series.u_applied), (fast.xm, fast.u_applied)):
+        assert np.array_equal(xm, ref.x_measured) and np.array_equal(ua[1:], ref.u_applied[:n])
 
 
 def test_a_stray_state_from_ros2_topic_pub_changes_nothing(ros_context):

@@ -15,28 +15,17 @@ load average is printed with every table. Targets: <= 5 ms per setting converged
 <= 10 s per 101 x 101 chart on 2 cores, <= 0.5 s per orbit's multipliers converged to 1e-6.
 """
 import argparse
-import math
 import sys
-import time
 
 from gear_ros.core import floquet as fl
 from gear_ros.core import load_scenario, SCENARIOS
 from gear_ros.core import stability as st
 import numpy as np
-from tables import print_table as _table
+from tables import best_time, print_table as _table
 
 PLANES = [('g1', (-1.0, 1.0), 'tau_d_T', (0.0, 1.0)),
           ('g2', (-1.0, 1.0), 'tau_v_T', (0.0, 1.0)),
           ('g1', (-1.0, 1.0), 'g2', (-1.0, 1.0))]
-
-
-def _best(fn, repeats):
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main():
@@ -48,7 +37,7 @@ def main():
     for name in SCENARIOS:
         plant, ctrl = load_scenario(name)
         st.equilibrium_stability(plant, ctrl)               # warm caches
-        sec, res = _best(lambda: st.equilibrium_stability(plant, ctrl), 10 * args.repeats)
+        sec, res = best_time(lambda: st.equilibrium_stability(plant, ctrl), 10 * args.repeats)
         sp = res.spectrum
         rows.append([name, f'{1e3 * sec:.2f}', sp.N, f'{sp.discrepancy:.1e}', sp.converged,
                      f'{sp.abscissa:+.6f}', sp.n_unstable])
@@ -58,12 +47,12 @@ def main():
     plant, ctrl = load_scenario('baseline')
     for xn, xr, yn, yr in PLANES:
         xs, ys = np.linspace(*xr, args.grid), np.linspace(*yr, args.grid)
-        sec, ch = _best(lambda: st.chart(plant, ctrl, xn, xs, yn, ys), max(1, args.repeats // 2))
+        sec, ch = best_time(lambda: st.chart(plant, ctrl, xn, xs, yn, ys), max(1, args.repeats // 2))
         rows.append([f'{xn}, {yn}', f'{sec:.2f}', ch.boundary.shape[0],
                      f'{100 * np.mean(ch.n_unstable == 0):.1f}'])
     _table(f'{args.grid} x {args.grid} chart, baseline (target <= 10 s)',
            ['plane', 's', 'boundary points', '% stable'], rows)
-    sec, m = _best(lambda: st.margins(plant, ctrl), max(1, args.repeats // 2))
+    sec, m = best_time(lambda: st.margins(plant, ctrl), max(1, args.repeats // 2))
     _table('Margins of the baseline setting (801 samples per parameter)',
            ['parameter', 'below', 'above', 'distance', 's (all four)'],
            [[k, f'{v.below:.6g}', f'{v.above:.6g}', f'{v.distance:.6g}', f'{sec:.2f}']
@@ -71,8 +60,8 @@ def main():
     rows = []
     for name in ('baseline', 'optimal', 'none', 'industrial', 'aerospace'):
         plant, ctrl = load_scenario(name)
-        t_orbit, orbit = _best(lambda: fl.periodic_orbit(plant, ctrl), 1)
-        sec, mu = _best(lambda: fl.multipliers(plant, ctrl, orbit=orbit), args.repeats)
+        t_orbit, orbit = best_time(lambda: fl.periodic_orbit(plant, ctrl), 1)
+        sec, mu = best_time(lambda: fl.multipliers(plant, ctrl, orbit=orbit), args.repeats)
         rows.append([name, f'{t_orbit:.2f}', f'{sec:.3f}', f'{mu.N}/{mu.M}',
                      f'{mu.discrepancy:.1e}', f'{mu.radius:.6f}', mu.stable])
     _table('Floquet multipliers of the forced orbit (target <= 0.5 s, converged to 1e-6)',

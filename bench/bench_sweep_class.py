@@ -9,9 +9,7 @@ continued through folds, multipliers per branch point). Each is timed best of ``
 the load average is printed with the table. One BLAS thread (as the ``gear-ros`` command sets).
 """
 import argparse
-import math
 import os
-import time
 
 for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_name, '1')
@@ -19,19 +17,10 @@ for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
 from gear_ros.core import frequency_sweep, load_scenario, numeric_response  # noqa: E402
 from gear_ros.core import with_updates  # noqa: E402
 import numpy as np  # noqa: E402
-from tables import print_table  # noqa: E402
+from tables import best_time, print_table  # noqa: E402
 
 SIGMA = np.linspace(-0.3, 0.3, 41)
 SETTINGS = {'max_periods': 200}          # as gear-ros claims and figures run them
-
-
-def _best(fn, repeats):
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main():
@@ -45,12 +34,12 @@ def main():
     frequency_sweep(plant, ctrl, SIGMA[:2])                  # compile
     rows = []
     for label, c in cases:
-        t_plain, _ = _best(lambda: frequency_sweep(plant, c, SIGMA, classify=False,
+        t_plain, _ = best_time(lambda: frequency_sweep(plant, c, SIGMA, classify=False,
                                                    **SETTINGS), args.repeats)
-        t_class, _ = _best(lambda: frequency_sweep(plant, c, SIGMA, stability=False,
+        t_class, _ = best_time(lambda: frequency_sweep(plant, c, SIGMA, stability=False,
                                                    **SETTINGS), args.repeats)
-        t_full, sw = _best(lambda: frequency_sweep(plant, c, SIGMA, **SETTINGS), args.repeats)
-        t_resp, nr = _best(lambda: numeric_response(plant, c, SIGMA, **SETTINGS), 1)
+        t_full, sw = best_time(lambda: frequency_sweep(plant, c, SIGMA, **SETTINGS), args.repeats)
+        t_resp, nr = best_time(lambda: numeric_response(plant, c, SIGMA, **SETTINGS), 1)
         kinds = ', '.join(f'{k} {int(np.sum(sw.response == k))}' for k in np.unique(sw.response))
         branch = len(nr.branch.sigma) if nr.branch is not None else 0
         rows.append([label, f'{t_plain:.2f}', f'{t_class:.2f}', f'{t_full:.2f}',

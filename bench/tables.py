@@ -1,6 +1,8 @@
 """Table printing shared by the benchmarks (each names the machine load it ran under)."""
+import math
 import os
 import sys
+import time
 
 
 def load_average():
@@ -19,3 +21,13 @@ def print_table(title, header, rows):
         if k == 0:
             print('  '.join('-' * w for w in widths))
     sys.stdout.flush()
+
+
+def best_time(fn, repeats):
+    """Return ``(best wall seconds of repeats calls, the last result)``."""
+    best, out = math.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out

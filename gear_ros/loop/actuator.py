@@ -65,8 +65,6 @@ def validate_actuator(p, dt):
     errors = check_fields(p)
     if errors:
         return errors
-    if p.order not in (0, 1, 2) or isinstance(p.order, bool):
-        errors.append(f'order must be 0, 1 or 2, got {p.order!r}')
     if p.order and p.bandwidth <= 0.0:
         errors.append(f'order={p.order} needs a bandwidth > 0')
     if p.bw_alpha > 0.0 and not p.bw_beta > abs(p.bw_gamma):

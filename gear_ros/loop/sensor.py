@@ -113,8 +113,6 @@ def validate_sensor(p, dt):
     errors = check_fields(p)
     if errors:
         return errors
-    if p.filter_order not in (0, 1, 2) or isinstance(p.filter_order, bool):
-        errors.append(f'filter_order must be 0, 1 or 2, got {p.filter_order!r}')
     if p.filter_order and p.cutoff <= 0.0:
         errors.append(f'filter_order={p.filter_order} needs a cutoff > 0')
     if p.rate * dt > 1.0 + 1e-12:

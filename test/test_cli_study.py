@@ -1,24 +1,12 @@
 """The study verbs of ``gear-ros`` as a user runs them: outputs, numbers, errors."""
 import json
-import os
 from pathlib import Path
 import re
-import subprocess
-import sys
 
 from gear_ros.core import load_scenario, multiple_scales, solve, steady_amplitude
 import numpy as np
 import pytest
-
-GEAR_ROS = [sys.executable, '-m', 'gear_ros.cli']
-
-
-def gear_ros(*args, check=True):
-    proc = subprocess.run(GEAR_ROS + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, 'MPLBACKEND': 'Agg'})
-    if check:
-        assert proc.returncode == 0, proc.stderr
-    return proc
+from support import gear_ros
 
 
 def test_simulate_json_reports_the_steady_amplitude_of_the_run(tmp_path):
@@ -83,8 +71,10 @@ def test_response_numeric_matches_a_long_direct_simulation():
     plant, ctrl = load_scenario('none')
     run = solve(plant, ctrl, periods=150)             # sigma = 0, from rest, no continuation
     direct, _ = steady_amplitude(run.t, run.x, plant.forcing_period, 10)
-    assert curve['numeric']['up'][1] == pytest.approx(direct, rel=1e-4)
-    assert curve['numeric']['down'][1] == pytest.approx(direct, rel=1e-4)
+    for direction in ('up', 'down'):
+        point = curve['numeric'][direction][1]
+        assert point['class'] == 'periodic' and point['stable'] is True
+        assert point['half_p2p'] == pytest.approx(direct, rel=1e-4)
     # The study's formula, at the same point, as written in MODEL.md (sextic in a).
     w0, d2, f0, kf, f = plant.omega0, plant.d2, plant.f0, plant.kf, plant.f
     M = -3 * d2 * f0 ** 2
@@ -123,7 +113,8 @@ def test_figures_writes_the_study_set(tmp_path):
     gear_ros('figures', '--out', tmp_path)
     names = sorted(p.name for p in Path(tmp_path).glob('*.png'))
     assert names == sorted(['effect_f.png', 'effect_kf.png', 'effect_g1.png', 'effect_g2.png',
-                            'effect_tau_d.png', 'effect_tau_v.png', 'time_none.png',
+                            'effect_tau_d.png', 'effect_tau_v.png',
+                            'effect_tau_v_g2_negative.png', 'time_none.png',
                             'time_optimal.png', 'time_poor.png'])
     assert all((tmp_path / n).stat().st_size > 20_000 for n in names)
 
@@ -145,8 +136,8 @@ def test_bringup_accepts_a_params_file_with_plant_loop_settings(tmp_path):
 def test_claims_json_holds_every_claim_and_case():
     data = json.loads(gear_ros('claims', '--json').stdout)
     numbers = [c['number'] for c in data['claims']]
-    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design']
-    design = data['claims'][-1]
+    assert numbers == ['1', '2', '3', '4', '5', '6', '7', '8', 'design', 'loop']
+    design = next(c for c in data['claims'] if c['number'] == 'design')
     assert design['verdict'] == 'does not hold'            # exact roots: not sufficient
     assert 'not sufficient' in design['analytic'] and 'not necessary' in design['analytic']
     labels = {c['label'] for c in data['cases']}
@@ -155,6 +146,9 @@ def test_claims_json_holds_every_claim_and_case():
     plant, ctrl = load_scenario('none')
     assert none['peak']['study'][1] == pytest.approx(multiple_scales.peak(plant, ctrl,
                                                                           'study')[1])
+    assert none['refine']['method'] == 'golden'            # the peak is refined, not fitted
+    loop = data['claims'][-1]['numbers']
+    assert set(loop['scenarios']['optimal']) == {'ideal', 'lab', 'degraded'}
 
 
 def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):

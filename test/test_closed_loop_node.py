@@ -168,7 +168,8 @@ def _realtime_run(domain_id, rate, periods):
     with RosClient(domain_id) as client:
         inbox = client.subscribe(topics.STATE)
         with Bringup('baseline', mode='realtime', rate_hz=rate, params={'dt': DT},
-                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id) as loop:
+                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id,
+                     stop_with_parent=True) as loop:
             assert wait_until(lambda: max(by_step(inbox), default=-1) >= n), loop.alive()
             got = _diag_values(client, predicate=lambda s: int(
                 {kv.key: kv.value for kv in s.values}['step']) > n)
@@ -214,7 +215,8 @@ def _stall_run(domain_id, rate, stall):
     with RosClient(domain_id) as client:
         inbox = client.subscribe(topics.STATE)
         with Bringup('baseline', mode='realtime', rate_hz=rate, params={'dt': DT},
-                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id) as loop:
+                     plant_params={'wait_for_subscribers': 2}, domain_id=domain_id,
+                     stop_with_parent=True) as loop:
             got = _diag_values(client, timeout=60.0,
                                predicate=lambda s: int(values(s)['step']) > rate)
             assert got is not None, loop.alive()
@@ -369,7 +371,7 @@ def test_divergence_is_detected_reported_and_never_published(ros_context, domain
 def test_killed_controller_falls_back_to_zero_force_and_resumes(domain_id):
     rate, timeout = 250.0, 0.3
     with Bringup('baseline', mode='realtime', rate_hz=rate, domain_id=domain_id,
-                 plant_params={'command_timeout': timeout}) as loop, \
+                 plant_params={'command_timeout': timeout}, stop_with_parent=True) as loop, \
             RosClient(domain_id) as client:
         client.subscribe(topics.STATE)
         got = _diag_values(client, timeout=60.0, predicate=lambda s: s.level == conversions.OK
@@ -442,7 +444,7 @@ def test_bringup_verb_records_the_run_from_the_start(tmp_path, domain_id):
         f'(available: {",".join(map(str, sorted(os.sched_getaffinity(0))))})']
 
 
-def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
+def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context, tmp_path):
     # Sensor, actuator and load in the loop over DDS: the plant measures, the controller gets
     # only the measurement, the plant holds actuator + load; the same as solve_loop.
     from dataclasses import fields
@@ -466,6 +468,24 @@ def test_lockstep_loop_with_the_lab_chains_equals_the_offline_loop(ros_context):
     assert np.array_equal(effort[1:], (ref.u_applied + ref.load)[:n])
     command = np.array([states[k + 1].effort[1] for k in range(n)])
     assert np.array_equal(command, ref.u_command[:n])
+    applied = np.array([states[k + 1].effort[2] for k in range(n)])
+    assert np.array_equal(applied, ref.u_applied[:n]) and not np.array_equal(applied, command)
+    assert list(states[1].name) == [topics.JOINT_NAME, topics.MEASURED_JOINT,
+                                    topics.ACTUATOR_JOINT]
+    # The states as received, recorded raw (what the recorder writes), read back by the verbs.
+    from gear_ros.cli import to_rerun
+    from gear_ros.io import bag_io
+    from gear_ros.io.state_series import read_state_series
+    from rclpy.serialization import serialize_message
+    path = tmp_path / 'lab.mcap'
+    with bag_io.Ros2McapWriter(path) as w:
+        w.add_topic(topics.STATE, to_rerun.JOINT_STATE)
+        for k in range(n + 1):
+            w.write(topics.STATE, serialize_message(states[k]), 1_000_000 * (k + 1))
+    series = read_state_series(path)
+    fast = to_rerun.read_run(path, 'rerun')
+    for xm, ua in ((series.x_measured, series.u_applied), (fast.xm, fast.u_applied)):
+        assert np.array_equal(xm, ref.x_measured) and np.array_equal(ua[1:], ref.u_applied[:n])
 
 
 def test_a_stray_state_from_ros2_topic_pub_changes_nothing(ros_context):

@@ -52,7 +52,7 @@ def test_check_reads_the_settings_back_from_a_recording(tmp_path, settings, code
         w.add_topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
         for i, s in enumerate(settings):
             w.write('/parameter_events', _setting_event(10**9 * (i + 1), s), 10**9 * (i + 1))
-    proc = gear_ros('tune', '--check', path, '--json')
+    proc = gear_ros('tune', '--check', path, '--json', check=False)
     assert proc.returncode == code, proc.stderr
     report = json.loads(proc.stdout)
     assert report['settings_applied'] == 2 and report['unstable'] == unstable
@@ -62,7 +62,6 @@ def test_bo_method_lowers_the_cost_and_stays_safe():
     proc = gear_ros('tune', '--method', 'bo', '--periods', 14, '--json',
                     '--tuner', 'window_periods=2', '--tuner', 'settle_periods=1',
                     '--tuner', 'rate_g2=0.05')
-    assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary['method'] == 'bo'
     assert summary['final_cost'] < 0.7 * summary['first_cost']

@@ -47,7 +47,8 @@ def main():
     plant, ctrl = load_scenario('baseline')
     for xn, xr, yn, yr in PLANES:
         xs, ys = np.linspace(*xr, args.grid), np.linspace(*yr, args.grid)
-        sec, ch = best_time(lambda: st.chart(plant, ctrl, xn, xs, yn, ys), max(1, args.repeats // 2))
+        sec, ch = best_time(lambda: st.chart(plant, ctrl, xn, xs, yn, ys),
+                            max(1, args.repeats // 2))
         rows.append([f'{xn}, {yn}', f'{sec:.2f}', ch.boundary.shape[0],
                      f'{100 * np.mean(ch.n_unstable == 0):.1f}'])
     _table(f'{args.grid} x {args.grid} chart, baseline (target <= 10 s)',

@@ -35,9 +35,9 @@ def main():
     rows = []
     for label, c in cases:
         t_plain, _ = best_time(lambda: frequency_sweep(plant, c, SIGMA, classify=False,
-                                                      **SETTINGS), args.repeats)
+                                                       **SETTINGS), args.repeats)
         t_class, _ = best_time(lambda: frequency_sweep(plant, c, SIGMA, stability=False,
-                                                      **SETTINGS), args.repeats)
+                                                       **SETTINGS), args.repeats)
         t_full, sw = best_time(lambda: frequency_sweep(plant, c, SIGMA, **SETTINGS), args.repeats)
         t_resp, nr = best_time(lambda: numeric_response(plant, c, SIGMA, **SETTINGS), 1)
         kinds = ', '.join(f'{k} {int(np.sum(sw.response == k))}' for k in np.unique(sw.response))

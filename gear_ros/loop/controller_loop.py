@@ -30,6 +30,12 @@ again), unless the new delays break the controller's rules (then it is refused t
 
 Parameter changes (:meth:`ControllerLoop.set_params`) apply to the next force computed; the
 first step they apply to is kept in :attr:`ControllerLoop.changes`.
+
+Stability (optional ``stability``, a :class:`gear_ros.loop.stability_monitor.StabilityMonitor`):
+each new setting (gains, delays, the plant's ``d1`` followed or its model parameters) is
+handed to the monitor with a non-blocking request; :meth:`ControllerLoop.stability_report`
+gives the current setting's rightmost root, unstable count and margins once computed, off the
+control path.
 """
 from collections import deque
 import math
@@ -58,8 +64,10 @@ class ControllerLoop:
     periods); ``dt`` and ``ctrl.max_delay_T`` (the history length) are fixed for its life.
     """
 
-    def __init__(self, plant, ctrl, timing, send, clock, log=_no_log, controller_id=None):
+    def __init__(self, plant, ctrl, timing, send, clock, log=_no_log, controller_id=None,
+                 stability=None):
         self._send, self._clock, self._log = send, clock, log
+        self.stability = stability
         self.controller_id = controller_id or new_run_id()
         self.gate = PartnerGate(clock, log, 'plant')
         self.refused = None                 # why the partner is refused, or None
@@ -96,12 +104,23 @@ class ControllerLoop:
         self._tau_v_steps = self.tau_v / plant.dt
         self._back = int(math.ceil(max(self._tau_d_steps, self._tau_v_steps))) + 2
         self.n = min(lookahead_steps(plant, ctrl, timing), MAX_LOOKAHEAD_STEPS)
+        if self.stability is not None:
+            self.stability.request(plant, ctrl)
 
     def set_params(self, plant=None, ctrl=None, timing=None):
         """Use new parameters from the next force computed (``dt``, history length fixed)."""
         with self._lock:
             old = self._pending or (self.plant, self.ctrl, self.timing)
             self._pending = (plant or old[0], ctrl or old[1], timing or old[2])
+            pending = self._pending
+        if self.stability is not None:                  # start it before the next state
+            self.stability.request(pending[0], pending[1])
+
+    def stability_report(self):
+        """Return the diagnostics values of the current setting's stability (never waits)."""
+        if self.stability is None:
+            return {}
+        return self.stability.report(self.plant, self.ctrl)
 
     def _refresh(self):
         with self._lock:

@@ -11,6 +11,17 @@ the plant's ``d1`` and ``dt`` (to convert delays from natural periods; read-only
 setting, the lookahead, the newest state and last command steps, the plant run followed
 (``partner``), and ``*_total`` counters (``foreign_states``: states of another plant run;
 ``refused_states``: of a partner it refuses, e.g. with another ``dt``: then level ERROR).
+
+Stability (:mod:`gear_ros.loop.stability_monitor`): the plant's ``d2``, ``eta`` and ``f0`` are
+parameters here too (the model the equilibrium is judged with; the scenario files set them for
+both nodes). The diagnostics carry the current setting's rightmost root
+(``rightmost_root_real``, ``rightmost_root_imag``), ``n_unstable_roots`` and the margins
+(``margin_<name>``, ``boundary_<name>_below|above``, for ``g1``, ``g2``, ``tau_d_T``,
+``tau_v_T``), computed by a low-priority worker process and cached per setting (``pending``
+until then); an unstable equilibrium makes the level WARN. A change of the setting is judged
+in the parameter callback (the roots only, a few ms): an unstable one is logged as a WARN
+naming the rightmost root, or, with ``refuse_unstable`` true, refused with that one-line
+reason, changing nothing.
 """
 import sys
 import time
@@ -20,6 +31,7 @@ from gear_ros.core import (ControllerParams, ControllerTiming, PlantParams,
                            validate_controller, validate_controller_timing, validate_plant)
 from gear_ros.loop import ControllerLoop, WallClock
 from gear_ros.loop.identity import force_sender, PlantIdentity
+from gear_ros.loop.stability_monitor import setting_key, StabilityGuard, StabilityMonitor
 from gear_ros.nodes import conversions, runtime
 from gear_ros.nodes.parameters import ParamGate
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
@@ -28,6 +40,9 @@ from rclpy.node import Node
 
 DIAGNOSTICS_S = 1.0
 SILENT_S = 2.0            # no state for this long (wall): WARN in diagnostics
+
+
+MODEL_FIELDS = ('d1', 'd2', 'eta', 'f0', 'dt')     # what the stability of the setting needs
 
 
 def _validate(snapshot):
@@ -41,17 +56,20 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('gear_controller', **kwargs)
+        self._gate = None
+        self.stability = StabilityMonitor()
         self._gate = ParamGate(
-            self, {'plant': (PlantParams, ('d1', 'dt')), 'ctrl': ControllerParams,
-                   'loop': ControllerTiming}, _validate, self._on_params,
-            read_only=('d1', 'dt'))
+            self, {'plant': (PlantParams, MODEL_FIELDS), 'ctrl': ControllerParams,
+                   'loop': ControllerTiming, 'guard': StabilityGuard}, self._validate,
+            self._on_params, read_only=('d1', 'dt'))
         snapshot = self._gate.snapshot
         self._dt = snapshot['plant'].dt
         self._force = conversions.ForceMessage()
         self._answering = None
         self._pub = self.create_publisher(conversions.FORCE_MSG, topics.FEEDBACK_FORCE, GEAR_QOS)
         self.loop = ControllerLoop(snapshot['plant'], snapshot['ctrl'], snapshot['loop'],
-                                   self._send, WallClock(), log=runtime.loop_logger(self))
+                                   self._send, WallClock(), log=runtime.loop_logger(self),
+                                   stability=self.stability)
         self.stats = self.loop.stats
         self.stats['invalid'] = 0
         self._last_state_wall = None
@@ -64,6 +82,31 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'g1 = {loop.ctrl.g1:g}, g2 = {loop.ctrl.g2:g}, tau_d = {loop.tau_d:.6g}, '
             f'tau_v = {loop.tau_v:.6g} (time units), lookahead {loop.n} steps', once=True)
+        self._judge(snapshot)
+
+    def _validate(self, snapshot):
+        errors = _validate(snapshot)
+        if errors or self._gate is None or not snapshot['guard'].refuse_unstable:
+            return errors                                 # at startup: warn only
+        old = self._gate.snapshot
+        if setting_key(snapshot['plant'], snapshot['ctrl']) == setting_key(old['plant'],
+                                                                           old['ctrl']):
+            return []                                     # the setting itself is unchanged
+        verdict = self.stability.roots(snapshot['plant'], snapshot['ctrl'])
+        if verdict.stable:
+            return []
+        return [f'refused (refuse_unstable is true): {verdict.describe()}']
+
+    def _judge(self, snapshot):
+        """Warn when the setting's equilibrium is unstable (roots cached per setting)."""
+        self._judged = setting_key(snapshot['plant'], snapshot['ctrl'])
+        verdict = self.stability.roots(snapshot['plant'], snapshot['ctrl'])
+        if not verdict.stable:
+            c = snapshot['ctrl']
+            self.get_logger().warning(
+                f'g1 = {c.g1:g}, g2 = {c.g2:g}, tau_d_T = {c.tau_d_T:g}, tau_v_T = '
+                f'{c.tau_v_T:g}{"" if c.enabled else " (disabled)"}: {verdict.describe()}')
+        return verdict
 
     @property
     def lookahead_steps(self):
@@ -85,10 +128,13 @@ class ControllerNode(Node):
                                            v_delayed))
 
     def _on_params(self, snapshot, names):
-        merged = {**vars(snapshot['ctrl']), **vars(snapshot['loop'])}
+        merged = {**{k: getattr(snapshot['plant'], k) for k in MODEL_FIELDS},
+                  **vars(snapshot['ctrl']), **vars(snapshot['loop']), **vars(snapshot['guard'])}
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{n} = {merged[n]}' for n in names if n in merged) + ' (from the next force)')
         self.loop.set_params(snapshot['plant'], snapshot['ctrl'], snapshot['loop'])
+        if setting_key(snapshot['plant'], snapshot['ctrl']) != self._judged:
+            self._judge(snapshot)
 
     def _on_state(self, msg):
         parsed = conversions.measurement_from_msg(msg)        # what the sensor measured
@@ -117,11 +163,25 @@ class ControllerNode(Node):
                   'newest_state_step': loop.k_newest, 'last_command_step': loop.last_cmd,
                   'last_change_step': loop.changes[-1][0] if loop.changes else -1}
         values.update(values_partner)
+        values.update({'tau_d_T': loop.ctrl.tau_d_T, 'tau_v_T': loop.ctrl.tau_v_T})
+        stability = loop.stability_report()
+        values.update(stability)
+        if stability.get('stability') == 'UNSTABLE' and level == conversions.OK:
+            level, message = conversions.WARN, (
+                f'running; equilibrium UNSTABLE (rightmost root '
+                f'{stability["rightmost_root_real"]:.4g} '
+                f'{stability["rightmost_root_imag"]:+.4g}i)')
         values.update({f'{k}_total': v for k, v in self.stats.items()})
         ns = conversions.stamp_ns(max(loop.k_newest, 0), self._dt)
         self._diag_pub.publish(conversions.diagnostics(
             ns, 'gear_controller: feedback', level, message, values,
             hardware_id='gear_controller'))
+
+
+    def destroy_node(self):
+        """Stop the stability worker, then destroy the node."""
+        self.stability.close()
+        super().destroy_node()
 
 
 def main(args=None):

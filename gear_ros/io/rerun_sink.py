@@ -13,7 +13,15 @@ Rerun view of a gear run: time series, phase portrait, amplitude-frequency curve
 * ``phase/trajectory`` (x against x' over the last ``phase_periods`` forcing periods) and
   ``phase/now``; ``response/analytic`` (the study's multiple-scales curve: stable branches
   coloured, unstable grey, re-logged when parameters change) and ``response/measured``
-  (current sigma, measured amplitude); ``events``: parameter changes as text.
+  (current sigma, measured amplitude); ``events``: parameter changes as text;
+* ``stability/chart`` (the equilibrium's stability chart over the plane ``stability_plane``,
+  default ``(g1, tau_d_T)``: one point per grid node, coloured by the number of roots right of
+  the imaginary axis), ``stability/boundary`` (the refined boundary) and
+  ``stability/operating_point`` (the controller's current setting, labelled with its rightmost
+  root), from the controller's diagnostics (:meth:`RerunSink.set_operating_point`). The chart
+  is computed when the first diagnostics arrive and again only when a parameter off the plane
+  changes (``core.stability.chart``, ``stability_grid`` points per axis: about 0.3-0.6 s for
+  41 x 41 here); the point is logged at each diagnostics message.
 
 Rerun's 2D views draw y downwards, so ``phase`` and ``response`` carry a transform that flips
 y (``response``'s also stretches sigma to a square plot, re-logged with each curve); the logged
@@ -38,6 +46,13 @@ AMPLITUDE, MARKS = 'gear/amplitude', 'gear/param_marks'
 PHASE, TRAJECTORY, NOW = 'phase', 'phase/trajectory', 'phase/now'
 RESPONSE, ANALYTIC, MEASURED = 'response', 'response/analytic', 'response/measured'
 EVENTS = 'events'
+STABILITY, CHART, BOUNDARY, OPERATING_POINT = ('stability', 'stability/chart',
+                                               'stability/boundary',
+                                               'stability/operating_point')
+CHART_RANGE = {'g1': (-1.0, 1.0), 'g2': (-1.0, 1.0), 'tau_d_T': (0.0, 1.0),
+               'tau_v_T': (0.0, 1.0)}
+_COUNT_COLORS = ((214, 234, 214), (250, 200, 190), (235, 120, 100), (200, 50, 40),
+                 (140, 20, 20))
 
 _STABLE = (31, 119, 180)
 _UNSTABLE = (160, 160, 160)
@@ -66,8 +81,10 @@ def default_blueprint(window_s=60.0):
         rrb.Spatial2DView(name="phase portrait (x, x')", origin='/', contents=[f'/{PHASE}/**']),
         rrb.Spatial2DView(name='amplitude vs detuning sigma', origin='/',
                           contents=[f'/{RESPONSE}/**']),
+        rrb.Spatial2DView(name='equilibrium stability chart', origin='/',
+                          contents=[f'/{STABILITY}/**']),
         rrb.TextLogView(name='parameter changes', origin=f'/{EVENTS}'),
-        row_shares=[2, 2, 1])
+        row_shares=[2, 2, 2, 1])
     return rrb.Blueprint(rrb.Horizontal(series, right, column_shares=[3, 2]),
                          rrb.TimePanel(timeline=SIM_TIME, state='collapsed'),
                          rrb.BlueprintPanel(state='collapsed'),
@@ -183,7 +200,8 @@ class RerunSink:
     def __init__(self, rec, plant=None, ctrl=None, *, phase_periods=3.0, phase_points=1500,
                  phase_interval_s=None, phase_max_per_batch=None, flush_interval_s=0.05,
                  batch_size=500, sigma_range=(-0.4, 0.4), sigma_points=801, variant='study',
-                 clock=time.monotonic, wall_clock=time.time_ns):
+                 clock=time.monotonic, wall_clock=time.time_ns, stability_plane=('g1', 'tau_d_T'),
+                 stability_grid=41):
         self._rec = rec
         self.plant = PlantParams() if plant is None else plant
         self.ctrl = ControllerParams() if ctrl is None else ctrl
@@ -210,6 +228,15 @@ class RerunSink:
         self.forces = 0
         self.updates = 0
         self.changes = 0
+        if (len(stability_plane) != 2 or stability_plane[0] == stability_plane[1]
+                or not set(stability_plane) <= set(CHART_RANGE)):
+            raise ValueError(f'stability_plane must be two different names from '
+                             f'{", ".join(CHART_RANGE)}, got {stability_plane!r}')
+        self.stability_plane = tuple(stability_plane)
+        self.stability_grid = int(stability_grid)
+        self._chart_key = None
+        self.charts = 0                          # stability charts logged
+        self.points = 0                          # operating points logged
         self._log_static()
 
     # --- setup --------------------------------------------------------------------------------
@@ -303,6 +330,89 @@ class RerunSink:
                 lo, hi = min(lo, s - 0.1), max(hi, s + 0.1)
         lo, hi = max(lo, _SIGMA_BOUNDS[0]), min(hi, _SIGMA_BOUNDS[1])
         return np.unique(np.append(np.linspace(lo, hi, self.sigma_points), self.plant.sigma))
+
+    # --- stability chart and operating point ----------------------------------------------
+
+    def set_operating_point(self, values, t_ns, wall_ns=None):
+        """
+        Log the controller's setting on the stability chart (``values``: its diagnostics).
+
+        ``values`` maps the diagnostics keys to their text (``g1``, ``g2``, ``tau_d_T``,
+        ``tau_v_T``, ``enabled``, ``stability``, ``rightmost_root_real``/``_imag``,
+        ``n_unstable_roots``). Returns False (nothing logged) when the setting is missing or
+        not finite. The chart is (re)computed first if a parameter off the plane changed.
+        """
+        try:
+            setting = {k: float(values[k]) for k in CHART_RANGE}
+        except (KeyError, TypeError, ValueError):
+            return False
+        if not all(math.isfinite(v) for v in setting.values()) or min(
+                setting['tau_d_T'], setting['tau_v_T']) < 0.0:
+            return False
+        if str(values.get('enabled', 'True')).lower() == 'false':
+            setting['g1'] = setting['g2'] = 0.0          # what the plant sees
+        wall_ns = self._wall_clock() if wall_ns is None else int(wall_ns)
+        rec = self._rec
+        rec.set_time(SIM_TIME, duration=np.timedelta64(int(t_ns), 'ns'))
+        rec.set_time(WALL_TIME, timestamp=np.datetime64(wall_ns, 'ns'))
+        xn, yn = self.stability_plane
+        off = tuple(sorted((k, v) for k, v in setting.items() if k not in (xn, yn)))
+        key = (off, self.plant.d1, self.plant.d2, self.plant.eta, self.plant.f0)
+        if key != self._chart_key:
+            self._log_chart(setting)
+            self._chart_key = key
+        try:
+            root = complex(float(values['rightmost_root_real']),
+                           float(values['rightmost_root_imag']))
+            label = (f'{xn}={setting[xn]:.3g}, {yn}={setting[yn]:.3g}: {values["stability"]}, '
+                     f'root {root.real:.4g}{root.imag:+.4g}i')
+        except (KeyError, TypeError, ValueError):
+            label = f'{xn}={setting[xn]:.3g}, {yn}={setting[yn]:.3g}: ' + str(
+                values.get('stability', 'not judged'))
+        unstable = values.get('stability') == 'UNSTABLE'
+        rec.log(OPERATING_POINT, rr.Points2D(
+            [[setting[xn], setting[yn]]], colors=[(214, 39, 40) if unstable else (31, 119, 180)],
+            labels=[label], radii=rr.components.Radius.ui_points(7.0)))
+        self.points += 1
+        return True
+
+    def _log_chart(self, setting):
+        from gear_ros.core import stability as st
+        xn, yn = self.stability_plane
+        ranges = {}
+        for name in (xn, yn):
+            lo, hi = CHART_RANGE[name]
+            ranges[name] = (min(lo, setting[name]), max(hi, setting[name]))
+        ctrl = with_updates(self.ctrl, enabled=True, **{k: v for k, v in setting.items()})
+        xs = np.linspace(*ranges[xn], self.stability_grid)
+        ys = np.linspace(*ranges[yn], self.stability_grid)
+        rec = self._rec
+        try:
+            ch = st.chart(self.plant, ctrl, xn, xs, yn, ys)
+        except ValueError as exc:
+            rec.log(CHART, rr.Clear(recursive=False))
+            rec.log(EVENTS, rr.TextLog(f'stability chart: {exc}', level='WARN'))
+            return
+        X, Y = np.meshgrid(ch.x, ch.y)
+        counts = np.minimum(ch.n_unstable.ravel(), 2 * (len(_COUNT_COLORS) - 1)) // 2
+        colors = np.array(_COUNT_COLORS, dtype=np.uint8)[counts]
+        (x0, x1), (y0, y1) = ranges[xn], ranges[yn]
+        # Unit square on screen, y up (2D views draw y downwards).
+        rec.log(STABILITY, rr.Transform3D(translation=[-x0 / (x1 - x0), y1 / (y1 - y0), 0.0],
+                                          scale=[1.0 / (x1 - x0), -1.0 / (y1 - y0), 1.0]))
+        rec.log(CHART, rr.Points2D(np.column_stack((X.ravel(), Y.ravel())), colors=colors,
+                                   radii=rr.components.Radius.ui_points(3.0)))
+        if ch.boundary.size:
+            rec.log(BOUNDARY, rr.Points2D(ch.boundary, colors=[(0, 0, 0)],
+                                          radii=rr.components.Radius.ui_points(1.5)))
+        else:
+            rec.log(BOUNDARY, rr.Clear(recursive=False))
+        fixed = ', '.join(f'{k}={v:g}' for k, v in setting.items() if k not in (xn, yn))
+        rec.log(EVENTS, rr.TextLog(
+            f'stability chart over {xn}, {yn} ({fixed}): {100 * np.mean(ch.stable):.1f} % of '
+            f'{ch.n_unstable.size} points stable (green: 0 roots right of the axis, red: 2, '
+            f'darker: more)', level='INFO'))
+        self.charts += 1
 
     # --- batched path -------------------------------------------------------------------------
 

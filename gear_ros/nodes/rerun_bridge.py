@@ -13,6 +13,10 @@ valid stream for the viewer and ``rerun.dataframe``; ``--footer`` writes the foo
 minute live; ``rerun rrd optimize`` adds one afterwards. Rerun warns once at start that the
 file has no footer.
 
+The controller's ``/diagnostics`` (status ``gear_controller: feedback``) place its setting on
+the equilibrium's stability chart (``--stability-plane``, default ``g1,tau_d_T``; see
+:meth:`gear_ros.io.rerun_sink.RerunSink.set_operating_point`).
+
 Spun like the plant and the controller: rclpy's ``EventsExecutor`` from the main thread
 (``GEAR_ROS_EXECUTOR=single``: the default executor), start-up objects frozen out of the garbage
 collector (``gc.freeze``), and SIGINT/SIGTERM only set a flag: with rclpy's own handlers a
@@ -29,13 +33,14 @@ from gear_ros.io.rerun_sink import (close_recording, open_recording, parameter_e
                                     RerunSink)
 from gear_ros.nodes import conversions
 from gear_ros.nodes import runtime
-from gear_ros.nodes.qos import GEAR_QOS
+from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_SAVE = 'out/gear.rrd'
+CONTROLLER_STATUS = 'gear_controller: feedback'
 # GEAR_QOS with a deep reader queue: the bridge only watches, and a short stall (a flush, the
 # GIL) must not cost samples (depth 10 lost ~9% of a lockstep run here).
 BRIDGE_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=2000,
@@ -46,11 +51,12 @@ class RerunBridgeNode(Node):
     """Subscribe to the gear state, the commanded force and ``/parameter_events``."""
 
     def __init__(self, rec, plant=None, ctrl=None, flush_interval_s=0.05, batch_size=500,
-                 phase_interval_s=0.2, **kwargs):
+                 phase_interval_s=0.2, stability_plane=('g1', 'tau_d_T'), **kwargs):
         super().__init__('gear_rerun_bridge', **kwargs)
         self._sink = RerunSink(rec, plant, ctrl, flush_interval_s=flush_interval_s,
                                batch_size=batch_size, phase_interval_s=phase_interval_s,
-                               phase_max_per_batch=1, phase_points=1000)
+                               phase_max_per_batch=1, phase_points=1000,
+                               stability_plane=stability_plane)
         self.dropped = 0                     # messages without a finite x, x' (or u)
         self._state_sub = self.create_subscription(
             conversions.STATE_MSG, topics.STATE, self._on_state, BRIDGE_QOS)
@@ -59,6 +65,9 @@ class RerunBridgeNode(Node):
         self._param_sub = self.create_subscription(
             ParameterEvent, topics.PARAMETER_EVENTS, self._on_parameters,
             qos_profile_parameter_events)
+        self._diag_sub = self.create_subscription(
+            conversions.DIAGNOSTICS_MSG, topics.DIAGNOSTICS, self._on_diagnostics,
+            DIAGNOSTICS_QOS)
         self._timer = self.create_timer(flush_interval_s, self._sink.flush_if_due)
         self._closed = False
 
@@ -80,6 +89,13 @@ class RerunBridgeNode(Node):
             self.dropped += 1
             return
         self._sink.add_force(*force, time.time_ns())
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name == CONTROLLER_STATUS:
+                self._sink.flush()               # the point belongs after the samples before it
+                self._sink.set_operating_point({kv.key: kv.value for kv in status.values},
+                                               conversions.ns_of(msg.header.stamp))
 
     def _on_parameters(self, msg):
         node, values = parameter_event_values(msg)
@@ -112,6 +128,9 @@ def build_parser():
                              'about 10 MB per minute live; default off, memory stays flat)')
     parser.add_argument('--scenario', help='initial parameters until /parameter_events say '
                         'otherwise (name or YAML file; default: the study baseline)')
+    parser.add_argument('--stability-plane', default='g1,tau_d_T', metavar='X,Y',
+                        help='plane of the stability chart: two of g1, g2, tau_d_T, tau_v_T '
+                             '(default g1,tau_d_T)')
     return parser
 
 
@@ -130,6 +149,11 @@ def main(args=None):
             Path(save).parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             parser.error(f'--save {save}: cannot create its directory: {exc.strerror or exc}')
+    plane = tuple(p.strip() for p in opts.stability_plane.split(','))
+    if (len(plane) != 2 or plane[0] == plane[1]
+            or not set(plane) <= {'g1', 'g2', 'tau_d_T', 'tau_v_T'}):
+        parser.error(f'--stability-plane {opts.stability_plane}: give two different names '
+                     'from g1, g2, tau_d_T, tau_v_T, e.g. g1,tau_d_T')
     plant = ctrl = None
     if opts.scenario:
         from gear_ros.core import load_scenario
@@ -142,7 +166,8 @@ def main(args=None):
                              footer=opts.footer)
     except ValueError as exc:
         parser.error(str(exc))
-    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, context=context), argv,
+    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, stability_plane=plane,
+                                                       context=context), argv,
                        'rerun_bridge', on_exit=lambda node: close_recording(rec))
 
 

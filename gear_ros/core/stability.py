@@ -148,7 +148,15 @@ class LinearDDE:
             h = a * d - b * c
             dh = da * d + a * dd - db * c - b * dc
             return h / dh
-        tr = np.trace(np.linalg.solve(D, dD), axis1=1, axis2=2)
+        try:
+            tr = np.trace(np.linalg.solve(D, dD), axis1=1, axis2=2)
+        except np.linalg.LinAlgError:            # some lambda is a root to machine precision
+            tr = np.empty(D.shape[0], dtype=complex)
+            for i in range(D.shape[0]):
+                try:
+                    tr[i] = np.trace(np.linalg.solve(D[i], dD[i]))
+                except np.linalg.LinAlgError:
+                    tr[i] = np.inf               # step 0: it is already a root
         return 1.0 / tr
 
     def generator(self, N):

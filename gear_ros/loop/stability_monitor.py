@@ -27,6 +27,7 @@ chains and the forcing are not part of this linearisation (``gear-ros stability 
 adds the chains' linear parts).
 """
 from collections import OrderedDict
+import contextlib
 from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
 import math
@@ -154,6 +155,27 @@ class InlineExecutor:
         """Nothing to stop."""
 
 
+# One BLAS thread in the worker: it is background work, and on this 2-core machine under
+# load two OpenBLAS threads made a 322 x 322 eigenvalue problem 17 times slower (1.26 s
+# against 0.073 s). Read by the libraries when the worker imports them, hence set at spawn.
+WORKER_ENV = {'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'}
+
+
+class _SpawnEnv:
+    """Set :data:`WORKER_ENV` while the worker process is spawned (it copies ``os.environ``)."""
+
+    def __enter__(self):
+        self._saved = {k: os.environ.get(k) for k in WORKER_ENV}
+        os.environ.update(WORKER_ENV)
+
+    def __exit__(self, *exc):
+        for k, v in self._saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def background_executor():
     """Return one low-priority worker process (``spawn``: no state shared with rclpy)."""
     from concurrent.futures import ProcessPoolExecutor
@@ -203,11 +225,13 @@ class StabilityMonitor:
         if key in self._jobs:
             self._jobs.move_to_end(key)
             return
-        if self._executor is None:
+        first = self._executor is None
+        if first:
             self._executor = background_executor()
         try:
-            job = self._executor.submit(_assess, plant, ctrl, self.samples,
-                                        key not in self._roots)
+            with _SpawnEnv() if first and self._own_executor else contextlib.nullcontext():
+                job = self._executor.submit(_assess, plant, ctrl, self.samples,
+                                            key not in self._roots)
         except RuntimeError as exc:          # a broken or stopped pool
             job = Future()
             job.set_exception(exc)

@@ -10,6 +10,7 @@ NAME = 'stability'
 HELP = ('characteristic roots of the feedback-shifted equilibrium (f = kf = 0): rightmost roots '
         'and margins of a setting, or a stability chart over two of g1, g2, tau_d_T, tau_v_T')
 PLANE_NAMES = ('g1', 'g2', 'tau_d_T', 'tau_v_T')
+MAX_CHAIN_GRID = 41
 DEFAULT_RANGE = {'g1': (-1.0, 1.0), 'g2': (-1.0, 1.0), 'tau_d_T': (0.0, 1.0),
                  'tau_v_T': (0.0, 1.0)}
 
@@ -29,6 +30,11 @@ def add_arguments(parser):
     parser.add_argument('--plot', type=Path, help='write the chart (PNG)')
     parser.add_argument('--out', type=Path, help='write the chart (JSON)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--chains', metavar='lab|degraded|FILE.yaml',
+                        help='add the linear parts of the sensor and actuator chains (a preset '
+                             'or a params file with sensor.*, actuator.*): roots and margins '
+                             'with and without them; a chart point by point (--grid <= '
+                             f'{MAX_CHAIN_GRID})')
 
 
 def _plane(text):
@@ -86,6 +92,58 @@ def point(plant, ctrl, count):
     }
 
 
+def chains_of(value, plant):
+    """Return ``(SensorParams, ActuatorParams)`` of ``--chains`` (raises UsageError)."""
+    from gear_ros.core import read_params_file
+    from gear_ros.loop import presets
+    try:
+        if value in presets.PRESETS:
+            sensor, actuator, _ = presets.preset(value)
+            return sensor, actuator
+        if not Path(value).is_file():
+            raise ValueError(f'not a chain preset ({", ".join(presets.PRESETS)}) nor a file')
+        sensor, actuator, _, _ = presets.chains_from_parameters(
+            read_params_file(value), plant.dt, plant.kf, source=value)
+        return sensor, actuator
+    except (ValueError, OSError) as exc:
+        raise UsageError(f'--chains {value}: {exc}') from None
+
+
+def chain_point(plant, ctrl, sensor, actuator, count):
+    """JSON-ready stability with the chains' linear parts: roots, added delays, margins."""
+    from gear_ros.loop import chain_stability as cs
+    lin, sp = cs.chain_stability(plant, ctrl, sensor, actuator, count=count)
+    from gear_ros.core.params import ControllerParams, field_info
+    info = field_info(ControllerParams)
+    bounds = {n: info[n]['bounds'] for n in PLANE_NAMES}      # as the plain margins
+    margins = cs.chain_margins(plant, ctrl, sensor, actuator, bounds=bounds, samples=81)
+    return {
+        'states': list(lin.states), 'sensor_delay': lin.sensor_delay,
+        'hold_delay': lin.hold, 'sample_period': lin.sample_period,
+        'dead_time': lin.dead_time,
+        'stable': bool(sp.stable), 'n_unstable': sp.n_unstable, 'abscissa': sp.abscissa,
+        'roots': [_complex(z) for z in sp.roots], 'converged': sp.converged, 'N': sp.N,
+        'check': sp.message,
+        'margins': {n: {'value': m.value, 'below': _finite(m.below), 'above': _finite(m.above),
+                        'distance': _finite(m.distance), 'bounds': list(m.bounds)}
+                    for n, m in margins.items()},
+    }
+
+
+def chain_chart(plant, ctrl, sensor, actuator, names, xs, ys):
+    """Unstable-root counts with the chains on the grid ``xs`` x ``ys`` (point by point)."""
+    import numpy as np
+    from dataclasses import replace
+    from gear_ros.loop import chain_stability as cs
+    counts = np.zeros((ys.size, xs.size), dtype=int)
+    base = replace(ctrl, enabled=True) if set(names) & {'g1', 'g2'} else ctrl
+    for i, y in enumerate(ys):
+        for j, x in enumerate(xs):
+            c = replace(base, **{names[0]: float(x), names[1]: float(y)})
+            counts[i, j] = cs.chain_stability(plant, c, sensor, actuator, count=2)[1].n_unstable
+    return counts
+
+
 def chart_json(ch, plant, ctrl):
     """JSON-ready chart."""
     return {'names': list(ch.names), 'x': ch.x.tolist(), 'y': ch.y.tolist(),
@@ -135,10 +193,16 @@ def run(args):
                 raise UsageError('--plot and --out need --plane')
             out = point(plant, ctrl, args.count)
             out['parameters'] = params_dict(plant, ctrl)
+            if args.chains:
+                sensor, actuator = chains_of(args.chains, plant)
+                out['chains'] = {'name': args.chains,
+                                 **chain_point(plant, ctrl, sensor, actuator, args.count)}
             if args.json:
                 print(json.dumps(out))
             else:
                 _print_point(args.scenario, out)
+                if args.chains:
+                    _print_chains(out)
             return 0
         return _run_chart(args, plant, ctrl)
     except ValueError as exc:
@@ -156,6 +220,14 @@ def _run_chart(args, plant, ctrl):
     ys = np.linspace(*rng[names[1]], args.grid)
     ch = st.chart(plant, ctrl, names[0], xs, names[1], ys)
     data = chart_json(ch, plant, ctrl)
+    if args.chains:
+        if args.grid > MAX_CHAIN_GRID:
+            raise UsageError(f'--chains charts are computed point by point: --grid at most '
+                             f'{MAX_CHAIN_GRID}, got {args.grid}')
+        sensor, actuator = chains_of(args.chains, plant)
+        counts = chain_chart(plant, ctrl, sensor, actuator, names, xs, ys)
+        data['chains'] = {'name': args.chains, 'n_unstable': counts.tolist(),
+                          'changed': int(np.sum((counts == 0) != (ch.n_unstable == 0)))}
     if args.out:
         args.out.write_text(json.dumps(data))
     if args.plot:
@@ -168,6 +240,10 @@ def _run_chart(args, plant, ctrl):
         print(f'{args.scenario}: {args.grid} x {args.grid} chart over {names[0]}, {names[1]}: '
               f'{100 * share:.1f} % stable, {ch.boundary.shape[0]} boundary points, most '
               f'unstable roots {int(ch.n_unstable.max())}')
+        if args.chains:
+            share_c = float(np.mean(counts == 0))
+            print(f'  with the {args.chains} chains: {100 * share_c:.1f} % stable; '
+                  f'{data["chains"]["changed"]} of {counts.size} points change verdict')
     return 0
 
 
@@ -184,5 +260,27 @@ def _print_point(scenario, out):
         for side in ('below', 'above'):
             if m[side] is not None:
                 parts.append(f'{side} at {m[side]:.6g} (omega {m["omega_" + side]:.4g})')
+        where = '; '.join(parts) or f'none within {m["bounds"][0]:g}..{m["bounds"][1]:g}'
+        print(f'  margin {name} = {m["value"]:.4g}: boundary {where}')
+
+
+def _print_chains(out):
+    ch, plain = out['chains'], out['margins']
+    print(f'with the {ch["name"]} chains ({len(ch["states"])} states; sensor delay '
+          f'{ch["sensor_delay"]:.4g} incl. hold {ch["hold_delay"]:.4g}, dead time '
+          f'{ch["dead_time"]:.4g}): {"STABLE" if ch["stable"] else "UNSTABLE"}, '
+          f'{ch["n_unstable"]} root(s) right of the axis')
+    print(f'  {ch["check"]}')
+    for z in ch['roots']:
+        print(f'  lambda = {z["re"]: .10f} {z["im"]:+.10f}i')
+    for name, m in ch['margins'].items():
+        parts = []
+        for side in ('below', 'above'):
+            new, old = m[side], plain[name][side]
+            if new is None and old is None:
+                continue
+            text = 'none' if new is None else f'{new:.6g}'
+            was = 'none' if old is None else f'{old:.6g}'
+            parts.append(f'{side} at {text} (without chains {was})')
         where = '; '.join(parts) or f'none within {m["bounds"][0]:g}..{m["bounds"][1]:g}'
         print(f'  margin {name} = {m["value"]:.4g}: boundary {where}')

@@ -123,7 +123,7 @@ def chain_system(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(), 
     xm = [(xf, 1.0, 0.0)]
     a_first = None
     if actuator.order:
-        A, B = _filter(actuator.order, actuator.bandwidth, actuator.damping)
+        Aa, Ba = _filter(actuator.order, actuator.bandwidth, actuator.damping)
         a_first = len(names)
         names.extend(f'actuator filter {i}' for i in range(actuator.order))
     n = len(names)
@@ -154,9 +154,9 @@ def chain_system(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(), 
         targets = [(1, 1.0)]
     else:
         k = actuator.order
-        A0[a_first:a_first + k, a_first:a_first + k] = A
+        A0[a_first:a_first + k, a_first:a_first + k] = Aa
         A0[1, a_first] += 1.0
-        targets = [(a_first + i, b) for i, b in enumerate(B) if b != 0.0]
+        targets = [(a_first + i, b) for i, b in enumerate(Ba) if b != 0.0]
     for gain, tau, terms in ((g1, ctrl.tau_d(plant), xm), (g2, ctrl.tau_v(plant), vm)):
         if gain == 0.0:
             continue
@@ -172,7 +172,7 @@ START_N = 16
 
 
 def chain_stability(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(), count=6,
-                    tol=st.DEFAULT_TOL):
+                    tol=st.DEFAULT_TOL, check=True):
     """
     Return ``(ChainLinearisation, Spectrum)``: rightmost roots of the augmented system.
 
@@ -184,14 +184,18 @@ def chain_stability(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(
     count of roots right of the axis is then checked by the argument principle
     (:func:`gear_ros.core.stability.argument_count`, which evaluates ``det Delta`` on the
     boundary of the half-disc holding every such root); on a disagreement the roots are
-    computed again from the default, conservative start.
+    computed again from the default, conservative start. ``check=False`` skips that (the
+    margin scans), and so does a root so near the axis that the contour would need more than
+    ``2^14`` points (the collocation's polished roots decide then).
     """
     lin = chain_system(plant, ctrl, sensor, actuator)
     sp = st.rightmost_roots(lin.system, count=count, tol=tol, N=START_N)
-    try:
-        agree = st.argument_count(lin.system) == sp.n_unstable
-    except ValueError:                        # a root on the axis: the collocation decides
-        agree = True
+    agree = True
+    if check:
+        try:
+            agree = st.argument_count(lin.system, max_points=2 ** 14) == sp.n_unstable
+        except ValueError:                    # a root near the axis: the collocation decides
+            pass
     if not agree:
         sp = st.rightmost_roots(lin.system, count=count, tol=tol)
     return lin, sp
@@ -206,7 +210,7 @@ def _setting(ctrl, name, value):
 def abscissa(plant, ctrl, sensor, actuator, tol=1e-9):
     """Return the spectral abscissa (``-inf`` never: NaN when no equilibrium)."""
     try:
-        _, sp = chain_stability(plant, ctrl, sensor, actuator, count=2, tol=tol)
+        _, sp = chain_stability(plant, ctrl, sensor, actuator, count=2, tol=tol, check=False)
     except ValueError:
         return math.nan
     return sp.abscissa

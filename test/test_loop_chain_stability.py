@@ -35,14 +35,22 @@ def linear_parts(name):
                     stiffness=0.0))
 
 
-def simulated_rate(plant, ctrl, sensor, actuator, xe, omega, t_end=150.0):
-    """Growth rate of ``|x - xe|`` (peaks per oscillation) of the unforced emulated loop."""
+def simulated_rate(plant, ctrl, sensor, actuator, xe, omega, expected):
+    """
+    Growth rate of ``|x - xe|`` of the unforced emulated loop, kicked off its equilibrium.
+
+    A line through the log of the peaks per oscillation after ``0.4 t_end`` (the faster
+    modes the kick excites have died out by then), ``t_end = 20 / |expected|`` (at most 400):
+    the amplitude stays far above rounding.
+    """
+    t_end = min(400.0, 20.0 / abs(expected))
     res = solve_loop(with_updates(plant, f=0.0, kf=0.0), ctrl, sensor, actuator, t_end=t_end,
                      x0=xe + 1e-2)
     t = np.arange(res.x.size) * plant.dt
     y = np.abs(res.x - xe)
     w = int(2.0 * math.pi / omega / plant.dt)
-    peaks = [i * w + int(np.argmax(y[i * w:(i + 1) * w])) for i in range(3, y.size // w)]
+    peaks = [i * w + int(np.argmax(y[i * w:(i + 1) * w]))
+             for i in range(int(0.4 * t_end / (w * plant.dt)), y.size // w)]
     return float(np.polyfit(t[peaks], np.log(y[peaks]), 1)[0])
 
 
@@ -97,9 +105,9 @@ def test_lowpass_growth_rate_matches_the_emulated_loop(optimal):
     sensor = SensorParams(filter_order=1, cutoff=0.3)
     lin, sp = chain_stability(plant, ctrl, sensor)
     z, plain = sp.rightmost, st.equilibrium_stability(plant, ctrl).spectrum.rightmost
-    rate = simulated_rate(plant, ctrl, sensor, ActuatorParams(), lin.xe, z.imag)
+    rate = simulated_rate(plant, ctrl, sensor, ActuatorParams(), lin.xe, z.imag, z.real)
     assert abs(z.real - plain.real) > 0.015             # the filter matters ...
-    assert rate == pytest.approx(z.real, rel=0.05)      # ... as the loop shows
+    assert rate == pytest.approx(z.real, rel=0.02)      # ... as the loop shows
 
 
 @pytest.mark.parametrize('sensor, actuator', [
@@ -116,12 +124,9 @@ def test_each_element_against_the_emulated_loop(optimal, sensor, actuator):
     plant, ctrl = optimal
     lin, sp = chain_stability(plant, ctrl, sensor, actuator)
     z = next(r for r in sp.roots if r.imag > 0.1)      # the oscillating mode
-    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, z.imag)
-    if z.real < sp.abscissa - 1e-9:                    # a real root decays slower
-        rate_bound = sp.abscissa
-        assert rate == pytest.approx(rate_bound, rel=0.05)
-    else:
-        assert rate == pytest.approx(z.real, rel=0.05)
+    want = sp.abscissa                                 # it, or a real root decaying slower
+    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, z.imag, want)
+    assert rate == pytest.approx(want, rel=0.02)
 
 
 @pytest.mark.parametrize('name', ['lab', 'degraded'])
@@ -131,8 +136,8 @@ def test_presets_against_the_emulated_loop(optimal, name):
     lin, sp = chain_stability(plant, ctrl, sensor, actuator)
     z = sp.rightmost
     assert len(lin.states) > 4
-    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, abs(z.imag))
-    assert rate == pytest.approx(z.real, rel=0.05)
+    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, abs(z.imag), z.real)
+    assert rate == pytest.approx(z.real, rel=0.02)
 
 
 def test_a_chain_that_destabilises_is_seen_growing(optimal):
@@ -141,8 +146,9 @@ def test_a_chain_that_destabilises_is_seen_growing(optimal):
     actuator = ActuatorParams(dead_time=1.13)
     lin, sp = chain_stability(plant, ctrl, sensor, actuator)
     assert st.equilibrium_stability(plant, ctrl).stable and not sp.stable
-    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, sp.rightmost.imag, 300.0)
-    assert rate > 0.0 and rate == pytest.approx(sp.abscissa, rel=0.1)
+    rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, sp.rightmost.imag,
+                          sp.abscissa)
+    assert rate > 0.0 and rate == pytest.approx(sp.abscissa, rel=0.02)
 
 
 def test_ideal_margins_equal_the_plain_margins(optimal):

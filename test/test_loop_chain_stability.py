@@ -41,11 +41,13 @@ def simulated_rate(plant, ctrl, sensor, actuator, xe, omega, expected):
 
     A line through the log of the peaks per oscillation after ``0.4 t_end`` (the faster
     modes the kick excites have died out by then), ``t_end = 20 / |expected|`` (at most 400):
-    the amplitude stays far above rounding.
+    a decaying amplitude stays far above rounding; a growing one starts at 1e-5 and stays
+    below 1e-2 (linear).
     """
     t_end = min(400.0, 20.0 / abs(expected))
+    kick = 1e-2 if expected < 0.0 else 1e-5 * min(1.0, math.exp(6.9 - expected * t_end))
     res = solve_loop(with_updates(plant, f=0.0, kf=0.0), ctrl, sensor, actuator, t_end=t_end,
-                     x0=xe + 1e-2)
+                     x0=xe + kick)
     t = np.arange(res.x.size) * plant.dt
     y = np.abs(res.x - xe)
     w = int(2.0 * math.pi / omega / plant.dt)
@@ -143,12 +145,15 @@ def test_presets_against_the_emulated_loop(optimal, name):
 def test_a_chain_that_destabilises_is_seen_growing(optimal):
     plant, ctrl = optimal
     sensor, _ = linear_parts('degraded')
-    actuator = ActuatorParams(dead_time=1.13)
+    # More transport delay (not dead time: the actuator starts from zero force, a big kick).
+    sensor, actuator = replace(sensor, delay=sensor.delay + 1.13), ActuatorParams()
     lin, sp = chain_stability(plant, ctrl, sensor, actuator)
     assert st.equilibrium_stability(plant, ctrl).stable and not sp.stable
     rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, sp.rightmost.imag,
                           sp.abscissa)
-    assert rate > 0.0 and rate == pytest.approx(sp.abscissa, rel=0.02)
+    # Near the boundary a relative error means little: the hold's half-sample approximation
+    # costs about 1e-3 of abscissa at this sample period (test 'hold': 1.3e-3).
+    assert rate > 0.0 and rate == pytest.approx(sp.abscissa, abs=1e-3)
 
 
 def test_ideal_margins_equal_the_plain_margins(optimal):

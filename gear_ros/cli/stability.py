@@ -113,10 +113,7 @@ def chain_point(plant, ctrl, sensor, actuator, count):
     """JSON-ready stability with the chains' linear parts: roots, added delays, margins."""
     from gear_ros.loop import chain_stability as cs
     lin, sp = cs.chain_stability(plant, ctrl, sensor, actuator, count=count)
-    from gear_ros.core.params import ControllerParams, field_info
-    info = field_info(ControllerParams)
-    bounds = {n: info[n]['bounds'] for n in PLANE_NAMES}      # as the plain margins
-    margins = cs.chain_margins(plant, ctrl, sensor, actuator, bounds=bounds, samples=81)
+    margins = cs.chain_margins(plant, ctrl, sensor, actuator, bounds=DEFAULT_RANGE)
     return {
         'states': list(lin.states), 'sensor_delay': lin.sensor_delay,
         'hold_delay': lin.hold, 'sample_period': lin.sample_period,

@@ -7,13 +7,13 @@ read from ``/rosout``; the diagnostics from ``/diagnostics``.
 import contextlib
 import threading
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from gear_ros import topics
 from gear_ros.bringup import RosClient
 from gear_ros.core import ControllerParams, PlantParams
 from gear_ros.core import stability as st
 from gear_ros.nodes.controller import ControllerNode
 import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import Log
 import rclpy
 from rclpy.executors import SingleThreadedExecutor

@@ -27,7 +27,7 @@ def optimal():
 
 
 def linear_parts(name):
-    """The preset with everything that is not linear (or not deterministic) switched off."""
+    """Return the preset with all that is not linear (or not deterministic) switched off."""
     sensor, actuator, _ = presets.preset(name)
     return (replace(sensor, noise_rms=0.0, resolution=0.0, bias=0.0, bias_walk=0.0,
                     dropout=0.0),

@@ -12,7 +12,7 @@ WALL0 = 1_700_000_000_000_000_000
 
 
 def diagnostics(plant, ctrl):
-    """The controller's diagnostics values as text, as the bridge receives them."""
+    """Return the controller's diagnostics values as text, as the bridge receives them."""
     monitor = StabilityMonitor(InlineExecutor(), samples=101)
     monitor.request(plant, ctrl)
     values = {'g1': ctrl.g1, 'g2': ctrl.g2, 'tau_d_T': ctrl.tau_d_T, 'tau_v_T': ctrl.tau_v_T,

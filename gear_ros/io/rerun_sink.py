@@ -383,7 +383,7 @@ class RerunSink:
         for name in (xn, yn):
             lo, hi = CHART_RANGE[name]
             ranges[name] = (min(lo, setting[name]), max(hi, setting[name]))
-        ctrl = with_updates(self.ctrl, enabled=True, **{k: v for k, v in setting.items()})
+        ctrl = with_updates(self.ctrl, enabled=True, **setting)
         xs = np.linspace(*ranges[xn], self.stability_grid)
         ys = np.linspace(*ranges[yn], self.stability_grid)
         rec = self._rec

@@ -187,6 +187,7 @@ def chain_stability(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(
     computed again from the default, conservative start. ``check=False`` skips that (the
     margin scans), and so does a root so near the axis that the contour would need more than
     ``2^14`` points (the collocation's polished roots decide then).
+
     """
     lin = chain_system(plant, ctrl, sensor, actuator)
     sp = st.rightmost_roots(lin.system, count=count, tol=tol, N=START_N)
@@ -208,7 +209,7 @@ def _setting(ctrl, name, value):
 
 
 def abscissa(plant, ctrl, sensor, actuator, tol=1e-9):
-    """Return the spectral abscissa (``-inf`` never: NaN when no equilibrium)."""
+    """Return the spectral abscissa with the chains (NaN when there is no equilibrium)."""
     try:
         _, sp = chain_stability(plant, ctrl, sensor, actuator, count=2, tol=tol, check=False)
     except ValueError:
@@ -247,8 +248,8 @@ def chain_margins(plant, ctrl, sensor=SensorParams(), actuator=ActuatorParams(),
             found[side] = math.nan
             if (end - v0) * (1 if side == 'above' else -1) <= 0.0:
                 continue
-            grid = np.linspace(v0, end, max(2, int(round(samples * abs(end - v0) /
-                                                          (hi - lo)))) + 1)
+            steps = max(2, int(round(samples * abs(end - v0) / (hi - lo))))
+            grid = np.linspace(v0, end, steps + 1)
             prev_v, prev_a = v0, a0
             for v in grid[1:]:
                 a = f(v)

@@ -27,8 +27,8 @@ chains and the forcing are not part of this linearisation (``gear-ros stability 
 adds the chains' linear parts).
 """
 from collections import OrderedDict
-import contextlib
 from concurrent.futures import Future
+import contextlib
 from dataclasses import dataclass, field, replace
 import math
 import os

@@ -177,7 +177,6 @@ class ControllerNode(Node):
             ns, 'gear_controller: feedback', level, message, values,
             hardware_id='gear_controller'))
 
-
     def destroy_node(self):
         """Stop the stability worker, then destroy the node."""
         self.stability.close()

@@ -166,3 +166,44 @@ def test_the_worker_process_gives_the_same_report():
             'margins_ms': rep['margins_ms']}
     assert {k: repr(v) for k, v in rep.items()} == {k: repr(v) for k, v in want.items()}
     assert monitor.computed_inline == 0
+
+
+SCRIPT = '''
+import os, sys
+print('BODY', flush=True)                  # no main guard, like the ros2 run scripts
+from gear_ros.core import load_scenario
+from gear_ros.loop.stability_monitor import StabilityMonitor
+monitor = StabilityMonitor(samples=51)
+plant, ctrl = load_scenario('poor')
+monitor.request(plant, ctrl)
+next(iter(monitor._jobs.values())).result(timeout=120)
+print('REPORT', monitor.report(plant, ctrl)['stability'], flush=True)
+print('WORKER', *[p.pid for p in monitor._executor._processes.values()], flush=True)
+os.kill(os.getpid(), 9)
+'''
+
+
+def _alive(pid):
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().split(')')[-1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def test_worker_never_reruns_the_script_and_dies_with_its_parent(tmp_path):
+    import subprocess
+    import sys
+    import time
+    script = tmp_path / 'no_guard.py'
+    script.write_text(SCRIPT)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300)
+    lines = proc.stdout.splitlines()
+    assert lines.count('BODY') == 1, proc.stdout + proc.stderr   # not run again by spawn
+    assert 'REPORT UNSTABLE' in lines
+    worker = int(next(line for line in lines if line.startswith('WORKER')).split()[1])
+    deadline = time.monotonic() + 60.0          # a guard against a hang, not a timing test
+    while _alive(worker):
+        assert time.monotonic() < deadline, 'the worker outlived its SIGKILLed parent'
+        time.sleep(0.1)

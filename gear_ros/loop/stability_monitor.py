@@ -32,7 +32,9 @@ import contextlib
 from dataclasses import dataclass, field, replace
 import math
 import os
+import sys
 import time
+import types
 
 from gear_ros.core.params import param
 
@@ -132,11 +134,20 @@ def _assess(plant, ctrl, samples, want_roots):
             compute_margins(plant, ctrl, samples))
 
 
-def _background_priority():
+def _watch_parent(parent, poll_s=0.5):
+    while os.getppid() == parent:
+        time.sleep(poll_s)
+    os._exit(0)                              # the controller is gone (even by SIGKILL)
+
+
+def _background_priority(parent):
+    """Worker start: lowest priority; exit when the parent process dies."""
+    import threading
     try:
         os.nice(19)
     except OSError:                          # not allowed: run at the inherited priority
         pass
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
 
 
 class InlineExecutor:
@@ -161,14 +172,25 @@ class InlineExecutor:
 WORKER_ENV = {'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'}
 
 
-class _SpawnEnv:
-    """Set :data:`WORKER_ENV` while the worker process is spawned (it copies ``os.environ``)."""
+class _Spawning:
+    """
+    While the worker process is spawned: :data:`WORKER_ENV` set, and no main module.
+
+    ``spawn`` copies ``os.environ`` and re-runs the parent's ``__main__`` in the child unless
+    it is hidden; the ``ros2 run`` scripts have no ``if __name__ == '__main__'`` guard, so the
+    worker would start a second node. The worker needs nothing from ``__main__`` (its task
+    lives in this module).
+    """
 
     def __enter__(self):
         self._saved = {k: os.environ.get(k) for k in WORKER_ENV}
         os.environ.update(WORKER_ENV)
+        self._main = sys.modules.get('__main__')
+        sys.modules['__main__'] = types.ModuleType('__main__')
 
     def __exit__(self, *exc):
+        if self._main is not None:
+            sys.modules['__main__'] = self._main
         for k, v in self._saved.items():
             if v is None:
                 os.environ.pop(k, None)
@@ -181,7 +203,7 @@ def background_executor():
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
     return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'),
-                               initializer=_background_priority)
+                               initializer=_background_priority, initargs=(os.getpid(),))
 
 
 class StabilityMonitor:
@@ -229,7 +251,7 @@ class StabilityMonitor:
         if first:
             self._executor = background_executor()
         try:
-            with _SpawnEnv() if first and self._own_executor else contextlib.nullcontext():
+            with _Spawning() if first and self._own_executor else contextlib.nullcontext():
                 job = self._executor.submit(_assess, plant, ctrl, self.samples,
                                             key not in self._roots)
         except RuntimeError as exc:          # a broken or stopped pool

@@ -7,6 +7,8 @@ answered yet (the loop keeps commanding, the report says pending).
 """
 from concurrent.futures import Future
 import math
+import os
+import signal
 
 from gear_ros.core import load_scenario, solve, with_updates
 from gear_ros.core import stability as st
@@ -197,13 +199,19 @@ def test_worker_never_reruns_the_script_and_dies_with_its_parent(tmp_path):
     import time
     script = tmp_path / 'no_guard.py'
     script.write_text(SCRIPT)
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=300)
-    lines = proc.stdout.splitlines()
-    assert lines.count('BODY') == 1, proc.stdout + proc.stderr   # not run again by spawn
+    out = tmp_path / 'out.txt'
+    with open(out, 'w') as f:                   # a file: a stray worker cannot hold a pipe
+        subprocess.run([sys.executable, str(script)], stdout=f, stderr=subprocess.STDOUT,
+                       timeout=300)
+    lines = out.read_text().splitlines()
+    assert lines.count('BODY') == 1, lines      # not run again by spawn
     assert 'REPORT UNSTABLE' in lines
     worker = int(next(line for line in lines if line.startswith('WORKER')).split()[1])
     deadline = time.monotonic() + 60.0          # a guard against a hang, not a timing test
-    while _alive(worker):
-        assert time.monotonic() < deadline, 'the worker outlived its SIGKILLed parent'
-        time.sleep(0.1)
+    try:
+        while _alive(worker):
+            assert time.monotonic() < deadline, 'the worker outlived its SIGKILLed parent'
+            time.sleep(0.1)
+    finally:
+        if _alive(worker):
+            os.kill(worker, signal.SIGKILL)

@@ -16,9 +16,10 @@ controller's ``g1``, ``g2``, ``tau_d_T``, ``tau_v_T``, ``enabled``), what
 * :meth:`StabilityMonitor.report`: non-blocking; the diagnostics values of a setting, with
   ``stability = pending`` and ``margins = pending`` while the executor works.
 
-The default executor is one worker *process* (``spawn``) at the lowest CPU priority
-(``nice 19``): it shares no interpreter lock with the control loop, and the scheduler runs it
-only when plant and controller leave the CPU idle. :class:`InlineExecutor` runs each task at
+The default executor is one worker *process* (``spawn``, with the parent's main module hidden
+and one BLAS thread) at the lowest CPU priority (``nice 19``) on any CPU: it shares no
+interpreter lock with the control loop, the scheduler gives it only idle time, and it exits
+when the controller process dies. :class:`InlineExecutor` runs each task at
 submit (tests on the fake clock, offline use). Caches hold at most ``max_settings`` settings.
 
 A disabled controller is judged as the plant sees it: zero gains (its margins along ``g1``
@@ -141,11 +142,20 @@ def _watch_parent(parent, poll_s=0.5):
 
 
 def _background_priority(parent):
-    """Worker start: lowest priority; exit when the parent process dies."""
+    """
+    Worker start: lowest priority, every CPU, exit when the parent process dies.
+
+    The controller may be pinned to the plant's CPU (``GEAR_ROS_CPUS``); the worker is not
+    part of the loop, so it may run on any CPU, where at nice 19 it takes only idle time.
+    """
     import threading
     try:
         os.nice(19)
     except OSError:                          # not allowed: run at the inherited priority
+        pass
+    try:
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except (AttributeError, OSError):        # not Linux, or not allowed: keep the inherited
         pass
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
 

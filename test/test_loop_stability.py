@@ -170,7 +170,7 @@ def test_the_worker_process_gives_the_same_report():
     assert monitor.computed_inline == 0
 
 
-SCRIPT = '''
+SCRIPT = """
 import os, sys
 print('BODY', flush=True)                  # no main guard, like the ros2 run scripts
 from gear_ros.core import load_scenario
@@ -182,7 +182,7 @@ next(iter(monitor._jobs.values())).result(timeout=120)
 print('REPORT', monitor.report(plant, ctrl)['stability'], flush=True)
 print('WORKER', *[p.pid for p in monitor._executor._processes.values()], flush=True)
 os.kill(os.getpid(), 9)
-'''
+"""
 
 
 def _alive(pid):

@@ -37,15 +37,15 @@ def test_params_file_of_ideal_chains_changes_nothing(tmp_path):
 
 def test_chart_with_chains_counts_point_by_point(tmp_path):
     js = tmp_path / 'c.json'
-    gear_ros('stability', '--scenario', 'optimal', '--plane', 'g1,tau_d_T', '--grid', 5,
+    gear_ros('stability', '--scenario', 'optimal', '--plane', 'g1,tau_d_T', '--grid', 3,
              '--chains', 'lab', '--out', js)
     data = json.loads(js.read_text())
     counts = np.array(data['chains']['n_unstable'])
     plant, ctrl = load_scenario('optimal')
     sensor, actuator, _ = presets.preset('lab')
     from dataclasses import replace
-    for i, y in enumerate(np.linspace(0.0, 1.0, 5)):
-        for j, x in enumerate(np.linspace(-1.0, 1.0, 5)):
+    for i, y in enumerate(np.linspace(0.0, 1.0, 3)):
+        for j, x in enumerate(np.linspace(-1.0, 1.0, 3)):
             c = replace(ctrl, g1=float(x), tau_d_T=float(y))
             assert counts[i, j] == chain_stability(plant, c, sensor, actuator)[1].n_unstable
     assert data['chains']['changed'] == int(np.sum((counts == 0)

@@ -177,8 +177,11 @@ def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):
 def test_a_verb_run_from_another_gets_every_default():
     from gear_ros.cli import analyze, claims, figures
     from gear_ros.cli._common import verb_args
-    assert verb_args(claims, out='c.md') == __import__('argparse').Namespace(
-        out='c.md', workers=None, json=False)
+    # Every option of the verb's own parser, at its default, with the one given overridden.
+    parser = __import__('argparse').ArgumentParser()
+    claims.add_arguments(parser)
+    assert vars(verb_args(claims, out='c.md')) == {**vars(parser.parse_args([])), 'out': 'c.md'}
+    assert verb_args(claims, out='c.md').json is False
     assert verb_args(figures, out='f').workers is None
     assert verb_args(analyze, bag='b.mcap').json is False
     with pytest.raises(ValueError, match='claims has no option nope'):

@@ -47,7 +47,7 @@ class Feeder:
         n0 = len(self.forces)
         end = time.monotonic() + timeout
         while True:
-            self._msgs.fill(conversions.stamp_ns(k, DT), x, v, 0.0, x, v, 0.0)
+            self._msgs.fill(conversions.stamp_ns(k, DT), x, v, 0.0, x, v, 0.0, 0.0)
             self._pub.publish(self._msgs.state)
             until = min(end, time.monotonic() + 0.5)
             while time.monotonic() < until:

@@ -52,7 +52,8 @@ def test_claim2_reproducing_the_table_changes_that_readings_verdict_and_words():
     new = sc.compose('2', n)
     assert 'the values match the table to 0.000' in new.numeric
     assert 'widens, so the stable region narrows' in new.numeric
-    row = next(r for r in new.table if r[0] == n['main'] and r[1] == 'simulation')
+    row = next(r for r in new.table
+               if r[0] == n['main'] and r[1] == 'simulation (half peak-to-peak)')
     assert row[-1] == 'holds'
     assert new.numeric.count('holds') > base.numeric.count('holds')
 
@@ -60,10 +61,31 @@ def test_claim2_reproducing_the_table_changes_that_readings_verdict_and_words():
 def test_claim2_readings_cover_control_damping_and_amplitude():
     claim = sc.compose('2', numbers('2'))
     readings = {(r[0], r[1]) for r in claim.table}
-    assert len(readings) == 4 * 3
+    assert len(readings) == 4 * 4
+    assert {r[1] for r in claim.table} == {
+        "study's formula", 'harmonic balance', 'simulation (half peak-to-peak)',
+        'simulation (first harmonic)'}
     assert {r[0] for r in claim.table} == {
         'no control, eta = 2 xi = 0.16', 'no control, eta = xi = 0.08',
         'baseline control, eta = 2 xi = 0.16', 'baseline control, eta = xi = 0.08'}
+
+
+def test_claim2_judges_the_formulas_kf_trend_against_the_simulated_first_harmonic():
+    n = numbers('2')
+    main = n['readings'][n['main']]
+    study_drop = 1 - main[-1]['study'] / main[0]['study']
+    # The half peak-to-peak falls faster than the formula, the first harmonic does not.
+    for p, scale in zip(main, (1.0, 0.9, 0.8)):
+        p['numeric'] = 1.5 * scale
+    for p, scale in zip(main, (1.0, 1 - study_drop / 4, 1 - study_drop / 2)):
+        p['first_harmonic'] = 1.4 * scale
+    claim = sc.compose('2', n)
+    assert 'the simulated peak falls 20.0 % (half peak-to-peak), its first harmonic ' \
+        f'{50 * study_drop:.1f} %' in claim.numeric
+    assert 'faster than the formula says' not in claim.numeric
+    for p, scale in zip(main, (1.0, 0.9, 0.8)):
+        p['first_harmonic'] = 1.4 * scale
+    assert 'the first harmonic falls faster than the formula says' in sc.compose('2', n).numeric
 
 
 def test_claim3_a_positive_gain_that_raises_the_peak_breaks_the_claim():

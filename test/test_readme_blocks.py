@@ -21,11 +21,17 @@ def test_committed_readme_blocks_are_generated_from_docs_claims_json():
 def test_other_numbers_give_other_readme_figures():
     data = copy.deepcopy(STORED)
     none = next(c for c in data['cases'] if c['label'] == 'scenario none')
-    old = f"the simulation {none['peak']['numeric'][1]:.3f}"
-    assert old in README
+    old = f"the simulated half peak-to-peak {none['peak']['numeric'][1]:.3f}"
+    old_h1 = f"the simulated first harmonic {none['peak']['first_harmonic'][1]:.3f}"
+    assert old in README and old_h1 in README
     none['peak']['numeric'][1] = 1.234
+    none['peak']['first_harmonic'][1] = 1.111
     new = rb.rewrite(README, rb.blocks(data))
-    assert old not in new and 'the simulation 1.234' in new
+    assert old not in new and 'the simulated half peak-to-peak 1.234' in new
+    assert old_h1 not in new and 'the simulated first harmonic 1.111' in new
+    # The formula's error is against the first harmonic: 1.111, not the half peak-to-peak.
+    study = none['peak']['study'][1]
+    assert f'(errors {100 * (study / 1.111 - 1):+.1f} %' in new
     claim = next(c for c in data['claims'] if c['number'] == '3')
     claim['verdict'] = 'does not hold'
     assert '| **does not hold** |' in rb.blocks(data)['verdicts'].splitlines()[4]

@@ -70,25 +70,35 @@ def render(claims, cases, seconds):
         if c.table:
             out += _table(c.header, c.table)
     out += ['', '## Error of the analytic formulas against the numeric sweeps', '',
-            'Max abs error: the largest distance, over sigma, between a numeric steady amplitude '
-            '(up or down sweep) and the nearest analytic root. Peak error: (analytic peak - '
-            'numeric peak) / numeric peak. "unbounded": the formula has no bounded peak (N <= 0).',
-            '']
+            'The formulas compute a first-harmonic amplitude, so their error is measured against '
+            'the numeric first harmonic |X_1| (FFT of whole periods of the steady state); the '
+            'same comparison against the numeric half peak-to-peak (which adds the higher '
+            'harmonics) is beside it. Max abs error: the largest distance, over sigma, between a '
+            'numeric amplitude (up or down sweep) and the nearest analytic root. Peak error: '
+            '(analytic peak - numeric peak) / numeric peak. "unbounded": the formula has no '
+            'bounded peak (N <= 0).', '']
     rows = []
     for label, case in cases.items():
-        rows.append((label, case.peak['numeric'][1], case.peak['study'][1],
-                     case.error['study'][0], 100 * case.error['study'][1],
-                     case.peak['harmonic_balance'][1], case.error['harmonic_balance'][0],
-                     100 * case.error['harmonic_balance'][1]))
-    out += _table(('case', 'numeric peak', 'study peak', 'study max abs err', 'study peak err %',
-                   'harm. bal. peak', 'harm. bal. max abs err', 'harm. bal. peak err %'), rows)
+        row = [label, case.peak['first_harmonic'][1], case.peak['numeric'][1]]
+        for variant in ('study', 'harmonic_balance'):
+            e = case.error[variant]
+            row += [case.peak[variant][1], e['max_abs'], 100 * e['peak_rel'],
+                    e['max_abs_half_p2p'], 100 * e['peak_rel_half_p2p']]
+        rows.append(tuple(row))
+    header = ['case', 'numeric peak (first harmonic)', 'numeric peak (half p2p)']
+    for name in ('study', 'harm. bal.'):
+        header += [f'{name} peak', f'{name} max abs err (first harmonic)',
+                   f'{name} peak err % (first harmonic)', f'{name} max abs err (half p2p)',
+                   f'{name} peak err % (half p2p)']
+    out += _table(tuple(header), rows)
     finite = [r for r in rows if all(math.isfinite(v) for v in r[1:])]
     if finite:
-        mean_study = sum(abs(r[4]) for r in finite) / len(finite)
-        mean_hb = sum(abs(r[7]) for r in finite) / len(finite)
-        out += ['', f'Over the {len(finite)} cases with a bounded peak, the mean |peak error| is '
-                f"{mean_study:.1f} % for the study's formula and {mean_hb:.1f} % for harmonic "
-                'balance.']
+        def mean(i):
+            return sum(abs(r[i]) for r in finite) / len(finite)
+        out += ['', f'Over the {len(finite)} cases with a bounded peak, the mean |peak error| '
+                f"against the first harmonic is {mean(5):.1f} % for the study's formula and "
+                f'{mean(10):.1f} % for harmonic balance (against the half peak-to-peak: '
+                f'{mean(7):.1f} % and {mean(12):.1f} %).']
     out += ['', f'_Computed in {seconds:.0f} s by `gear-ros claims`._', '']
     return '\n'.join(out)
 
@@ -120,9 +130,11 @@ def as_json(claims, cases, seconds):
         'cases': [{'label': label, 'peak': {k: list(v) for k, v in c.peak.items()},
                    'jump_width': c.jump_width, 'N': c.N, 'bounded': c.bounded,
                    'steady': c.steady,
-                   'error': {k: {'max_abs': v[0], 'peak_rel': v[1]} for k, v in c.error.items()},
+                   'error': {k: dict(v) for k, v in c.error.items()},
                    'refine': ({'method': c.refined.method, 'evaluations': c.refined.evaluations,
-                               'bracket': c.refined.bracket} if c.refined else None)}
+                               'bracket': c.refined.bracket,
+                               'first_harmonic': c.refined.first_harmonic}
+                              if c.refined else None)}
                   for label, c in cases.items()],
         'settings': {'sigma': [float(study_check.SIGMA[0]), float(study_check.SIGMA[-1]),
                                int(study_check.SIGMA.size)], 'xatol': peaks.XATOL,

@@ -44,12 +44,13 @@ def _median(values):
     return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
-def _formula_errors(cases):
+def _formula_errors(cases, suffix=''):
+    """Per case with a bounded peak: (label, study, harmonic balance) peak errors in %."""
     rows = []
     for c in cases.values():
         num = _num(c['peak']['numeric'][1])
-        err_s = _num(c['error']['study']['peak_rel'])
-        err_h = _num(c['error']['harmonic_balance']['peak_rel'])
+        err_s = _num(c['error']['study']['peak_rel' + suffix])
+        err_h = _num(c['error']['harmonic_balance']['peak_rel' + suffix])
         if all(math.isfinite(v) for v in (num, err_s, err_h)):
             rows.append((c['label'], 100 * err_s, 100 * err_h))
     return rows
@@ -58,20 +59,27 @@ def _formula_errors(cases):
 def _findings(data):
     cases, claims = _cases(data), _claims(data)
     none = cases['scenario none']
-    a_s, a_h, a_n = (_num(none['peak'][k][1]) for k in ('study', 'harmonic_balance', 'numeric'))
+    a_s, a_h, a_1, a_n = (_num(none['peak'][k][1])
+                          for k in ('study', 'harmonic_balance', 'first_harmonic', 'numeric'))
     out = [f"- Uncontrolled peak: the study's formula gives {a_s:.3f}, our harmonic balance "
-           f'(about the feedback-shifted equilibrium) {a_h:.3f}, the simulation {a_n:.3f} '
-           f'(errors {100 * (a_s / a_n - 1):+.1f} % and {100 * (a_h / a_n - 1):+.1f} %).']
+           f'(about the feedback-shifted equilibrium) {a_h:.3f}, both first-harmonic '
+           f'amplitudes; the simulated first harmonic {a_1:.3f} (errors '
+           f'{100 * (a_s / a_1 - 1):+.1f} % and {100 * (a_h / a_1 - 1):+.1f} %); the simulated '
+           f'half peak-to-peak {a_n:.3f}.']
     rows = _formula_errors(cases)
     if rows:
         s = [abs(r[1]) for r in rows]
         h = [abs(r[2]) for r in rows]
         worst = sorted(rows, key=lambda r: -abs(r[2]))[:2]
-        out.append(f'- Peak error over the {len(rows)} cases with a bounded peak: median '
-                   f"|error| {_median(s):.1f} % for the study's formula (largest "
-                   f'{max(s):.1f} %), {_median(h):.1f} % for harmonic balance (largest '
-                   f'{max(h):.1f} %: ' + ', '.join(f'{r[0]} {r[2]:+.1f} %' for r in worst)
-                   + '); the report lists every case.')
+        p2p = _formula_errors(cases, '_half_p2p')
+        out.append(f'- Peak error against the simulated first harmonic over the {len(rows)} '
+                   f"cases with a bounded peak: median |error| {_median(s):.1f} % for the study's "
+                   f'formula (largest {max(s):.1f} %), {_median(h):.1f} % for harmonic balance '
+                   f'(largest {max(h):.1f} %: '
+                   + ', '.join(f'{r[0]} {r[2]:+.1f} %' for r in worst)
+                   + '); against the half peak-to-peak, which the report lists beside it: '
+                   f'{_median([abs(r[1]) for r in p2p]):.1f} % and '
+                   f'{_median([abs(r[2]) for r in p2p]):.1f} %.')
     diffs = []
     for c in cases.values():
         ref, par = _num(c['peak']['numeric'][1]), _num(c['peak']['parabola'][1])

@@ -21,6 +21,7 @@ tolerance is second order (``A'' xatol^2 / 8``, below 1e-7 here); at a fold it i
 """
 from dataclasses import dataclass
 import math
+from types import SimpleNamespace
 
 from gear_ros.core.dde import _check, _History, _run_to_steady, MODES, OMEGA, pack, RUNNING, \
     SK, SST
@@ -106,6 +107,22 @@ class Peak:
     bracket: tuple                  # (lo, hi) searched
     evaluations: int
     xatol: float
+    first_harmonic: float = math.nan  # |X_1| of the response at ``sigma`` (not refined itself)
+
+
+def classify_state(state, plant, ctrl, control='continuous'):
+    """
+    Classify the response a continued :class:`State` settled on and measure its amplitudes.
+
+    :func:`gear_ros.core.sweep.classify_point` on a copy of the state (a ``CLASS_RECORD``-period
+    record, longer where it is not period 1; no Floquet multipliers). Returns its ``PointClass``.
+    """
+    from gear_ros.core.sweep import classify_point
+    p = with_updates(plant, sigma=float(state.sigma))
+    _check(p, ctrl, control)
+    P = pack(p, ctrl, state.phi, breakpoints=state.fresh)
+    return classify_point(p, ctrl, P, MODES[control], SimpleNamespace(arrays=state.arrays),
+                          state.S, state.phi, stability=False)
 
 
 def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, **settings):
@@ -125,7 +142,10 @@ def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, 
     -------
     Peak
         ``method='edge'`` where the sweep's largest amplitude is its first or last point (no
-        bracket: the grid value), ``'none'`` where no point is finite.
+        bracket: the grid value), ``'none'`` where no point is finite. ``first_harmonic`` is
+        ``|X_1|`` at the peak's sigma: the sweep's value at a grid point, else measured by
+        :func:`classify_state` from the refined end state (the search maximises the half
+        peak-to-peak; the first harmonic is measured where that peak is, not searched for).
 
     """
     if not xatol > 0.0:
@@ -138,7 +158,8 @@ def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, 
     before, after = (i - 1, i + 1) if up else (i + 1, i - 1)
     if not (0 <= before < a.size and 0 <= after < a.size) or states[before] is None:
         return Peak(float(result.sigma[i]), float(a[i]), 'edge',
-                    (float(result.sigma[i]), float(result.sigma[i])), 0, xatol)
+                    (float(result.sigma[i]), float(result.sigma[i])), 0, xatol,
+                    float(result.first_harmonic[i]))
     sign = 1.0 if up else -1.0
     # Continuation starts: every state computed so far, on the branch the sweep followed.
     starts = {float(result.sigma[before]): states[before]}
@@ -176,7 +197,12 @@ def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, 
     finite = {s: v for s, v in values.items() if math.isfinite(v)}
     s_best = max(finite, key=finite.get)
     bracket = tuple(sorted((float(result.sigma[before]), float(result.sigma[after]))))
-    return Peak(s_best, finite[s_best], 'golden', bracket, evaluations, xatol)
+    grid = np.flatnonzero(result.sigma == s_best)
+    if grid.size:
+        h1 = float(result.first_harmonic[grid[0]])
+    else:
+        h1 = float(classify_state(starts[s_best], plant, ctrl, control).harmonics[1])
+    return Peak(s_best, finite[s_best], 'golden', bracket, evaluations, xatol, h1)
 
 
 def sweep_peak(plant, ctrl=NO_CONTROL, sigma=(), control='continuous', xatol=XATOL, **settings):

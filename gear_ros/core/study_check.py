@@ -13,6 +13,13 @@ sweep direction, to 1e-4 in sigma; ``gear_ros.core.peaks``); "reduction" of a ga
 against the same configuration with that gain set to zero, other parameters at the study's
 baseline; the multi-valued (jump) region is the detuning span with three positive roots
 (analytic) or where the up and down sweeps differ by more than 1 % of the peak (numeric).
+Two numeric amplitudes, always named: the half peak-to-peak of x (``peak['numeric']``, the
+vibration the claims about reductions judge) and the first harmonic ``|X_1|`` at the forcing
+frequency (``peak['first_harmonic']``), the quantity the multiple-scales and harmonic-balance
+formulas compute, so their errors (``error[variant]['max_abs']``, ``['peak_rel']``) are against
+it; ``..._half_p2p`` keeps the comparison with the half peak-to-peak. The first-harmonic peak is
+``|X_1|`` at the refined half peak-to-peak peak (a classified record from its state) or the
+sweeps' largest grid value if larger: it is not refined on its own.
 """
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -40,7 +47,9 @@ class Case:
     peak: dict = field(default_factory=dict)        # method -> (sigma, a)
     jump_width: dict = field(default_factory=dict)  # method -> detuning span
     N: float = math.nan
-    error: dict = field(default_factory=dict)       # variant -> (max abs, peak rel.)
+    # variant -> {'max_abs', 'peak_rel'} against the numeric first harmonic |X_1| (what the
+    # formulas compute), and the same '..._half_p2p' against the half peak-to-peak
+    error: dict = field(default_factory=dict)
     sweeps: tuple = None
     bounded: bool = True                            # no sweep point diverged
     steady: bool = True                             # every sweep point periodic
@@ -86,15 +95,45 @@ def evaluate(label, plant, ctrl, control='continuous'):
     a_peak = case.peak['numeric'][1]
     differ = np.abs(up.amplitude - down.amplitude) > 0.01 * a_peak
     case.jump_width['numeric'] = float(differ.sum() * (SIGMA[1] - SIGMA[0]))
+    case.peak['first_harmonic'] = _first_harmonic_peak(up, down, refined)
+    a_h1 = case.peak['first_harmonic'][1]
     for variant in ms.VARIANTS:
         r = ms.response(plant, ctrl, SIGMA, variant)
-        errs = []
-        for sweep in (up, down):
-            nearest = np.nanmin(np.abs(r.amplitude - sweep.amplitude[:, None]), axis=1)
-            errs.append(np.nanmax(nearest))
         a_formula = case.peak[variant][1]
-        case.error[variant] = (float(max(errs)), float((a_formula - a_peak) / a_peak))
+        case.error[variant] = {
+            'max_abs': _max_abs_error(r.amplitude, (up.first_harmonic, down.first_harmonic)),
+            'peak_rel': float((a_formula - a_h1) / a_h1),
+            'max_abs_half_p2p': _max_abs_error(r.amplitude, (up.half_p2p, down.half_p2p)),
+            'peak_rel_half_p2p': float((a_formula - a_peak) / a_peak)}
     return case
+
+
+def _max_abs_error(roots, numeric):
+    """Largest distance over sigma between a numeric amplitude and the nearest analytic root."""
+    errs = []
+    for a in numeric:
+        with np.errstate(all='ignore'):
+            d = np.abs(roots - np.asarray(a)[:, None])
+        d = d[np.any(np.isfinite(d), axis=1)]
+        errs.append(float(np.max(np.nanmin(d, axis=1))) if d.size else math.nan)
+    return float(np.nanmax(errs)) if np.any(np.isfinite(errs)) else math.nan
+
+
+def _first_harmonic_peak(up, down, refined):
+    """
+    Return ``(sigma, |X_1|)``: the first harmonic's numeric peak.
+
+    The larger of the first harmonic at the refined (half peak-to-peak) peak and the sweeps'
+    largest grid value: the refinement searches the half peak-to-peak, not the first harmonic.
+    """
+    grid = np.fmax(up.first_harmonic, down.first_harmonic)
+    best = (math.nan, math.nan)
+    if np.any(np.isfinite(grid)):
+        i = int(np.nanargmax(grid))
+        best = (float(up.sigma[i]), float(grid[i]))
+    if math.isfinite(refined.first_harmonic) and not refined.first_harmonic <= best[1]:
+        best = (float(refined.sigma), float(refined.first_harmonic))
+    return best
 
 
 def _pct(new, ref):
@@ -213,6 +252,7 @@ def _peaks(c):
     """Return the numbers of one case that the claims use."""
     return {'study': c.peak['study'][1], 'harmonic_balance': c.peak['harmonic_balance'][1],
             'numeric': c.peak['numeric'][1], 'parabola': c.peak['parabola'][1],
+            'first_harmonic': c.peak['first_harmonic'][1],
             'sigma_study': c.peak['study'][0], 'sigma_numeric': c.peak['numeric'][0],
             'jump_study': c.jump_width['study'], 'jump_numeric': c.jump_width['numeric'],
             'N': c.N, 'bounded': c.bounded}
@@ -311,7 +351,8 @@ def _measure2(cases):
 
 
 METHODS = {'study': "study's formula", 'harmonic_balance': 'harmonic balance',
-           'numeric': 'simulation'}
+           'numeric': 'simulation (half peak-to-peak)',
+           'first_harmonic': 'simulation (first harmonic)'}
 
 
 def _judge_kf(ps, method, claimed, tol):
@@ -321,7 +362,7 @@ def _judge_kf(ps, method, claimed, tol):
     trend = finite and _decreasing(a)
     dev = max(abs(v - c) for v, c in zip(a, claimed)) if finite else math.inf
     values = dev <= tol
-    jump = 'jump_numeric' if method == 'numeric' else 'jump_study'
+    jump = 'jump_numeric' if method in ('numeric', 'first_harmonic') else 'jump_study'
     widths = [p[jump] for p in ps] if method != 'harmonic_balance' else None
     narrows = bool(widths) and widths[-1] > widths[0]
     parts = [trend, values, narrows]
@@ -361,13 +402,16 @@ def _compose2(n):
         return f'{name}: the peak {trend} with kf ({vals}); {values}{region}'
 
     drop = {m: (1.0 - judged[(main, m)]['peaks'][-1] / judged[(main, m)]['peaks'][0]) * 100.0
-            for m in ('study', 'numeric')}
-    faster = drop['numeric'] > drop['study']
-    numeric = sentence(jn, 'Simulation') + (
-        f'. From kf = {kf[0]:g} to {kf[-1]:g} the simulated peak falls {drop["numeric"]:.1f} %, '
+            for m in ('study', 'numeric', 'first_harmonic')}
+    # The formula's accuracy is judged on the quantity it computes: the first harmonic.
+    faster = drop['first_harmonic'] > drop['study']
+    numeric = sentence(jn, 'Simulation (half peak-to-peak)') + (
+        f'. From kf = {kf[0]:g} to {kf[-1]:g} the simulated peak falls {drop["numeric"]:.1f} % '
+        f'(half peak-to-peak), its first harmonic {drop["first_harmonic"]:.1f} %, '
         f"the formula's {drop['study']:.1f} %"
-        + (': faster than the formula says (the mesh-stiffness modulation acting on the static '
-           'deflection forces with kf*g(xe), not kf*f0*w0^2)' if faster else '') + '.')
+        + (': the first harmonic falls faster than the formula says (the mesh-stiffness '
+           'modulation acting on the static deflection forces with kf*g(xe), not kf*f0*w0^2)'
+           if faster else '') + '.')
     counts = {}
     for (reading, method), j in judged.items():
         counts[j['verdict']] = counts.get(j['verdict'], 0) + 1

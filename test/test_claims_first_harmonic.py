@@ -41,7 +41,7 @@ def nearest_root_distance(plant, ctrl, sigma, a):
 
 @pytest.fixture(scope='module')
 def low_sigma_case():
-    """The uncontrolled baseline evaluated on a short grid at sigma = -0.3, where |X_2| is big."""
+    """Evaluate the uncontrolled baseline on a short grid at sigma = -0.3 (|X_2| is big)."""
     plant, ctrl = load_scenario('none')
     grid = np.array([-0.3, -0.29, -0.28])
     old = sc.SIGMA

@@ -100,3 +100,23 @@ def test_bad_tolerance_is_refused(kwargs, match):
 def test_bad_direction_is_refused():
     with pytest.raises(ValueError, match="direction must be 'up' or 'down'"):
         peaks.sweep(load_scenario('none')[0], NO_CONTROL, [0.0], 'sideways')
+
+
+def test_refined_peak_reports_the_first_harmonic_at_its_sigma():
+    # The first harmonic at the refined sigma (a sigma between grid points, measured from the
+    # refined end state) is that of a direct run from rest there, by least squares on the raw
+    # samples; without control the response is unique (no hysteresis) and not a pure cosine.
+    from gear_ros.core.dde import solve
+    plant, ctrl = load_scenario('none')
+    up, down, peak = peaks.sweep_peak(plant, ctrl, np.array([-0.015, 0.0, 0.015, 0.03]),
+                                      max_periods=200)
+    assert peak.method == 'golden' and peak.sigma not in (-0.015, 0.0, 0.015, 0.03)
+    p = with_updates(plant, sigma=peak.sigma)
+    r = solve(p, ctrl, periods=300)
+    keep = r.t >= r.t[-1] - 40 * p.forcing_period - 1e-9
+    t, x = r.t[keep], r.x[keep]
+    cols = [np.ones_like(t)] + [f(k * p.omega * t) for k in range(1, 9) for f in (np.cos, np.sin)]
+    c = np.linalg.lstsq(np.column_stack(cols), x, rcond=None)[0]
+    assert peak.first_harmonic == pytest.approx(math.hypot(c[1], c[2]), abs=2e-5)
+    assert peak.amplitude - peak.first_harmonic > 1e-3      # half p2p: a different amplitude
+    assert peak.amplitude == pytest.approx(0.5 * (x.max() - x.min()), abs=2e-5)

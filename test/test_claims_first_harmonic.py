@@ -17,7 +17,8 @@ FIT = 40                # whole forcing periods fitted at the end of the run
 
 
 def direct(plant, ctrl, sigma):
-    """Return ``(|X_1|, |X_2|, half p2p)`` of a direct run from rest, by least squares.
+    """
+    Return ``(|X_1|, |X_2|, half p2p)`` of a direct run from rest, by least squares.
 
     Independent of the sweep (no continuation, no steady-state test, no resampling): the raw
     samples of the last FIT whole periods fitted to a mean and harmonics 1..8 of the forcing.

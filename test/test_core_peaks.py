@@ -120,3 +120,17 @@ def test_refined_peak_reports_the_first_harmonic_at_its_sigma():
     assert peak.first_harmonic == pytest.approx(math.hypot(c[1], c[2]), abs=2e-5)
     assert peak.amplitude - peak.first_harmonic > 1e-3      # half p2p: a different amplitude
     assert peak.amplitude == pytest.approx(0.5 * (x.max() - x.min()), abs=2e-5)
+
+
+def test_a_refined_maximum_that_is_not_periodic_is_not_reported_as_the_peak():
+    # g1 = -0.2: from sigma 0.165 to 0.24 the response is quasi-periodic but for one period-n
+    # point (0.225); the golden search's largest window amplitude (sigma ~0.2143) is
+    # quasi-periodic, which has no steady amplitude, so the steady grid point is the peak.
+    plant, ctrl = load_scenario('baseline')
+    ctrl = with_updates(ctrl, g1=-0.2)
+    sigma = np.linspace(0.165, 0.24, 6)
+    up, down, pk = peaks.sweep_peak(plant, ctrl, sigma, max_periods=200)
+    steady = np.flatnonzero(up.steady & down.steady)
+    assert steady.size and pk.sigma in sigma[steady]
+    assert pk.amplitude == max(np.nanmax(up.amplitude), np.nanmax(down.amplitude))
+    assert np.isfinite(pk.first_harmonic)

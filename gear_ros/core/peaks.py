@@ -32,6 +32,7 @@ import numpy as np
 XATOL = 1e-4
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0          # 0.618...
 MAX_EVALUATIONS = 60
+STEADY_KINDS = ('periodic', 'period-n')     # responses with a steady amplitude
 
 
 @dataclass
@@ -194,15 +195,21 @@ def refine_peak(plant, ctrl, result, states, control='continuous', xatol=XATOL, 
             d = lo + GOLDEN * (hi - lo)
             fd = amplitude(d)
         evaluations += 1
-    finite = {s: v for s, v in values.items() if math.isfinite(v)}
-    s_best = max(finite, key=finite.get)
     bracket = tuple(sorted((float(result.sigma[before]), float(result.sigma[after]))))
-    grid = np.flatnonzero(result.sigma == s_best)
-    if grid.size:
-        h1 = float(result.first_harmonic[grid[0]])
-    else:
-        h1 = float(classify_state(starts[s_best], plant, ctrl, control).harmonics[1])
-    return Peak(s_best, finite[s_best], 'golden', bracket, evaluations, xatol, h1)
+    # The largest simulated amplitude whose response is steady: the grid points are classified
+    # already (not periodic: NaN); a refined point is classified here, and one that is not
+    # periodic (quasi-periodic, chaotic: no steady amplitude) is passed over for the next.
+    for s_best in sorted((s for s, v in values.items() if math.isfinite(v)),
+                         key=values.get, reverse=True):
+        grid = np.flatnonzero(result.sigma == s_best)
+        if grid.size:
+            return Peak(s_best, values[s_best], 'golden', bracket, evaluations, xatol,
+                        float(result.first_harmonic[grid[0]]))
+        point = classify_state(starts[s_best], plant, ctrl, control)
+        if point.kind in STEADY_KINDS:
+            return Peak(s_best, values[s_best], 'golden', bracket, evaluations, xatol,
+                        float(point.harmonics[1]))
+    raise AssertionError('unreachable: the largest grid point is steady and among the values')
 
 
 def sweep_peak(plant, ctrl=NO_CONTROL, sigma=(), control='continuous', xatol=XATOL, **settings):

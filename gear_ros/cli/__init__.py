@@ -11,13 +11,6 @@ import os
 import pkgutil
 import sys
 
-# The numerics solve many small dense systems (<= a few hundred unknowns): one BLAS thread is
-# faster there, by about 6x for a continued branch on this loaded 2-core machine (OpenBLAS
-# spins its threads). A value set by the user wins.
-for _name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ.setdefault(_name, '1')
-
-
 class UsageError(Exception):
     """Bad input from the user: reported in one line, exit code 2."""
 

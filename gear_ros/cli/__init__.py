@@ -11,6 +11,7 @@ import os
 import pkgutil
 import sys
 
+
 class UsageError(Exception):
     """Bad input from the user: reported in one line, exit code 2."""
 

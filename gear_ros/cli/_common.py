@@ -125,12 +125,9 @@ def add_units_arguments(parser):
 
 def units_from_args(args):
     """Return the ``GearUnits`` asked for by :func:`add_units_arguments`, or None."""
-    width = getattr(args, 'face_width_mm', None)
-    if not (getattr(args, 'units', False) or width is not None):
-        return None
     from gear_ros.core.units import GearUnits
     try:
-        return GearUnits.from_gear() if width is None else GearUnits.from_gear(
-            face_width=width * 1e-3)
+        return GearUnits.from_options(getattr(args, 'units', False),
+                                      getattr(args, 'face_width_mm', None))
     except ValueError as exc:
-        raise UsageError(f'--face-width-mm {width:g}: {exc}') from None
+        raise UsageError(str(exc)) from None

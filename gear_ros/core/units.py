@@ -86,6 +86,21 @@ class GearUnits:
     I2: float
 
     @classmethod
+    def from_options(cls, units=False, face_width_mm=None):
+        """
+        Return the scales the ``--units`` / ``--face-width-mm MM`` options ask for, or None.
+
+        A face width implies units; a bad one raises ValueError naming the option.
+        """
+        if not (units or face_width_mm is not None):
+            return None
+        try:
+            return cls.from_gear() if face_width_mm is None else cls.from_gear(
+                face_width=face_width_mm * 1e-3)
+        except ValueError as exc:
+            raise ValueError(f'--face-width-mm {face_width_mm:g}: {exc}') from None
+
+    @classmethod
     def from_gear(cls, gear=GearData(), **updates):
         """Return the scales of ``gear`` (``updates``: fields of :class:`GearData` to change)."""
         gear = replace(gear, **updates)

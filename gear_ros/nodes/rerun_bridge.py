@@ -172,14 +172,11 @@ def main(args=None):
             plant, ctrl = load_scenario(opts.scenario)
         except (ValueError, OSError) as exc:
             parser.error(f'--scenario {opts.scenario}: {exc}')
-    units = None
-    if opts.units or opts.face_width_mm is not None:
-        from gear_ros.core.units import GearUnits
-        try:
-            units = GearUnits.from_gear(**({} if opts.face_width_mm is None else {
-                'face_width': opts.face_width_mm * 1e-3}))
-        except ValueError as exc:
-            parser.error(f'--face-width-mm {opts.face_width_mm:g}: {exc}')
+    from gear_ros.core.units import GearUnits
+    try:
+        units = GearUnits.from_options(opts.units, opts.face_width_mm)
+    except ValueError as exc:
+        parser.error(str(exc))
     try:
         rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn,
                              footer=opts.footer, physical=units is not None)

@@ -15,28 +15,65 @@ Benchmark the online tuner over the offline loop (lockstep, deterministic): what
    from the run record with a fresh exact stability computation.
 4. Load step (profile ``load_step``): rollbacks and when.
 
+Options: ``--chains lab`` runs the plant with the lab rig's sensor, actuator and load chains
+(the model methods then use the chain model, the safety test and the recheck the chain-aware
+stability, the reference the chain model); ``--table-spacing S`` gives the model methods an
+optimum table along the profile's path (points at most ``S`` apart; built once, cached);
+``--reference-points N`` sigma points of the reference (computed in ``--workers`` processes,
+kept in ``--reference-cache FILE`` when given). The search time per optimisation (wall, this
+machine) is printed with and without the table.
+
 Run: ``.venv/bin/python bench/bench_tuner.py [--quick]`` (quick: fewer points, shorter runs).
 """
 import argparse
+from concurrent.futures import ProcessPoolExecutor
 import json
 import math
+import multiprocessing
 import os
 import time
 
 from bench_tuner_table import offline_optimum as table_optimum
 from gear_ros.core.params import ControllerParams, PlantParams
 from gear_ros.core.stability import equilibrium_stability
+from gear_ros.loop.chain_stability import abscissa as chain_abscissa
+from gear_ros.loop.optimum_table import path_points
+from gear_ros.loop.presets import preset
 from gear_ros.loop.profiles import load_profile
+from gear_ros.loop.table_builder import table_for
 from gear_ros.loop.tune_offline import run_tuning
-from gear_ros.loop.tuner import Model, TunerParams, with_setting
+from gear_ros.loop.tuner import model_for, search, SearchRequest, TunerParams, with_setting
 import numpy as np
 
 WITHIN = 1.10
 
 
-def offline_optimum(plant, params, evals=120):
+def offline_optimum(plant, params, evals=120, chains='ideal'):
     """3^4 grid + Nelder-Mead from the best 3 distinct grid points (bench_tuner_table's)."""
-    return table_optimum(plant, params, Model(), evals=evals)
+    return table_optimum(plant, params, model_for(chains), evals=evals)
+
+
+def _reference_point(args):
+    sigma, params, chains = args
+    return offline_optimum(PlantParams(sigma=sigma), params, chains=chains)[0]
+
+
+def reference(sigmas, params, chains, workers, cache=None):
+    """Return the offline optimum at every sigma (``workers`` processes; kept in ``cache``)."""
+    key = f'{chains}:{",".join(f"{s:.6f}" for s in sigmas)}'
+    stored = {}
+    if cache and os.path.exists(cache):
+        with open(cache) as fh:
+            stored = json.load(fh)
+    if key not in stored:
+        ctx = multiprocessing.get_context('spawn')
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            stored[key] = list(pool.map(_reference_point,
+                                        [(float(s), params, chains) for s in sigmas]))
+        if cache:
+            with open(cache, 'w') as fh:
+                json.dump(stored, fh)
+    return stored[key]
 
 
 def converged_after(windows, optimum_of):
@@ -48,16 +85,39 @@ def converged_after(windows, optimum_of):
     return windows[last_bad + 1]['t'], ratios
 
 
-def recheck(applied):
-    """Fresh exact stability of every applied setting (from the run record)."""
+def recheck(applied, chains='ideal'):
+    """Fresh exact stability of every applied setting (from the run record): plain, or chains."""
     worst, unstable = -math.inf, 0
+    sensor, actuator, _ = preset(chains)
     for a in applied:
         plant = PlantParams(f0=a['f0'])
-        res = equilibrium_stability(plant, with_setting(ControllerParams(), list(
-            a['setting'].values())))
-        unstable += not res.stable
-        worst = max(worst, res.spectrum.abscissa)
+        ctrl = with_setting(ControllerParams(), list(a['setting'].values()))
+        if chains == 'ideal':
+            res = equilibrium_stability(plant, ctrl)
+            unstable += not res.stable
+            worst = max(worst, res.spectrum.abscissa)
+        else:
+            x = chain_abscissa(plant, ctrl, sensor, actuator)
+            unstable += not x < 0.0
+            worst = max(worst, x)
     return unstable, worst
+
+
+def search_times(params, chains, table, sigmas):
+    """Median wall time of one optimisation (fresh: grid; and from the table) at ``sigmas``."""
+    out = {}
+    for label, tab in (('full', False), ('table', table)):
+        if label == 'table' and table is None:
+            continue
+        times = []
+        for s in sigmas:
+            req = SearchRequest(plant=PlantParams(sigma=float(s)), ctrl=ControllerParams(),
+                                params=params, model=chains)
+            t0 = time.perf_counter()
+            search(req, table=tab)
+            times.append(time.perf_counter() - t0)
+        out[label] = float(np.median(times))
+    return out
 
 
 def fixed_point(method, periods, params, opt):
@@ -84,26 +144,32 @@ def main():
     ap.add_argument('--rate', type=float, help='every rate limit (per forcing period) for the '
                     'run-up and load step (default: the tuner default 0.02)')
     ap.add_argument('--skip-load-step', action='store_true')
+    ap.add_argument('--chains', default='ideal', choices=('ideal', 'lab', 'degraded'))
+    ap.add_argument('--table-spacing', type=float, default=0.0,
+                    help='optimum table along the run-up path, points this far apart (0: none)')
+    ap.add_argument('--reference-points', type=int, default=25)
+    ap.add_argument('--reference-cache', help='JSON file keeping the reference between runs')
+    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--tuner', action='append', default=[], metavar='NAME=VALUE',
+                    help='override a tuner parameter for the run-up (numbers only)')
     args = ap.parse_args()
     params = TunerParams()
-    print(f'# bench_tuner (load {"/".join(f"{v:.2f}" for v in os.getloadavg())})')
+    print(f'# bench_tuner (load {"/".join(f"{v:.2f}" for v in os.getloadavg())}, chains '
+          f'{args.chains}, table spacing {args.table_spacing:g})')
     results = {}
+    chains = None if args.chains == 'ideal' else (*preset(args.chains), 0)
 
     # 1. offline optimum at each operating point
-    sigmas = np.linspace(-0.3, 0.3, 5 if args.quick else 13)
+    sigmas = np.linspace(-0.3, 0.3, 5 if args.quick else args.reference_points)
     t0 = time.perf_counter()
-    ref = [offline_optimum(PlantParams(sigma=float(s)), params)[0] for s in sigmas]
-    base_amp = Model().costs(PlantParams(), [ControllerParams()])[0]
+    ref = reference(sigmas, params, args.chains, args.workers, args.reference_cache)
     print(f'offline optimum over the box, {len(sigmas)} points ({time.perf_counter() - t0:.0f}'
-          ' s):')
-    print('| sigma | optimum amplitude | baseline gains |')
-    print('|---|---|---|')
-    base = Model().costs(PlantParams(), [ControllerParams()])
+          ' s, or cached):')
+    print('| sigma | optimum amplitude |')
+    print('|---|---|')
     for s, a in zip(sigmas, ref):
-        b = Model().costs(PlantParams(sigma=float(s)), [ControllerParams()])[0]
-        print(f'| {s:+.3f} | {a:.4f} | {b:.4f} |')
+        print(f'| {s:+.3f} | {a:.4f} |')
     results['reference'] = {'sigma': sigmas.tolist(), 'optimum': ref}
-    del base, base_amp
 
     def optimum_of(sigma):
         return float(np.interp(sigma, sigmas, ref))
@@ -129,20 +195,37 @@ def main():
     # 3. run-up through resonance
     rates = {} if args.rate is None else {f'rate_{n}': args.rate for n in
                                           ('g1', 'g2', 'tau_d_T', 'tau_v_T')}
+    extra = {}
+    for item in args.tuner:
+        name, _, text = item.partition('=')
+        extra[name] = type(getattr(params, name))(float(text))
     profile = load_profile('run_up')
     T0 = PlantParams(sigma=-0.3).forcing_period
     for method in args.runup_methods.split(','):
+        p = TunerParams(method=method, **rates, **extra)
+        model = None if method == 'es' else model_for(args.chains)
+        table = None
+        if args.table_spacing > 0 and method != 'es':
+            t0 = time.perf_counter()
+            table = table_for(PlantParams(), ControllerParams(), p,
+                              path_points(profile, PlantParams(), args.table_spacing),
+                              args.chains, workers=args.workers)
+            print(f'\noptimum table: {len(table)} points, {time.perf_counter() - t0:.0f} s '
+                  f'(built, or read from {table.path})')
+        if method != 'es':
+            times = search_times(p, args.chains, table, np.linspace(-0.25, 0.25, 3))
+            print('one optimisation, median wall s: ' + ', '.join(
+                f'{k} {v:.2f}' for k, v in times.items()))
         t0 = time.perf_counter()
-        p = TunerParams(method=method, **rates)
         t_end = 1100.0 if args.quick else profile.duration
-        r = run_tuning(PlantParams(), ControllerParams(), p, profile=profile, t_end=t_end)
+        r = run_tuning(PlantParams(), ControllerParams(), p, profile=profile, t_end=t_end,
+                       model=model, chains=chains, table=table)
         wall = time.perf_counter() - t0
         t_conv, ratios = converged_after(r['windows'], optimum_of)
-        unstable, worst = recheck(r['applied'])
-        per_window = p.window_periods if method == 'model' else 1
-        periods_total = len(r['windows']) * per_window
+        unstable, worst = recheck(r['applied'], args.chains)
         print(f'\nrun-up ({method}), {r["steps"]} steps, {len(r["windows"])} windows, '
-              f'{wall:.0f} s wall:')
+              f'{wall:.0f} s wall, {r["state"]["optimisations"]} optimisations, '
+              f'{r["state"]["model_evaluations"]} model runs:')
         print('| sigma | measured cost | optimum | ratio |')
         print('|---|---|---|---|')
         marks = np.linspace(-0.3, 0.3, 7)
@@ -162,13 +245,18 @@ def main():
                   f'({r["windows"][first]["t"] / T0:.0f} periods of the start forcing period); '
                   f'from there {sum(x <= WITHIN for x in rest)} of {len(rest)} windows within '
                   f'10 %, max ratio {max(rest):.3f}, median {np.median(rest):.3f}')
+            for i, x in enumerate(ratios):
+                if i >= first and x > WITHIN:
+                    w = r['windows'][i]
+                    print(f'  over: t = {w["t"]:.0f}, sigma = {w["op"][0]:+.4f}, ratio '
+                          f'{x:.3f}, setting {tuple(round(v, 3) for v in w["setting"])}')
         print(f'within 10 % of the optimum at every later window after: {within}; '
               f'windows over: {sum(x > WITHIN for x in ratios)} of {len(ratios)}; '
               f'max ratio after it: {max(after) if after else math.nan:.3f}')
-        print(f'applied settings: {len(r["applied"])}, unstable (fresh recheck): {unstable}, '
-              f'max abscissa {worst:.4f}; unsafe steps rejected: '
+        print(f'applied settings: {len(r["applied"])}, unstable (fresh recheck, '
+              f'{args.chains}): {unstable}, max abscissa {worst:.4f}; unsafe steps rejected: '
               f'{r["state"]["unsafe_rejected"]}; rollbacks: {r["rollbacks"]}; '
-              f'periods {periods_total}')
+              f'periods {r["state"]["periods"]}')
         results[f'run_up_{method}'] = {'t_conv': t_conv, 'ratios': ratios,
                                        'unstable': unstable, 'max_abscissa': worst,
                                        'applied': len(r['applied']), 'wall_s': wall}
@@ -177,7 +265,9 @@ def main():
     profile = load_profile('load_step')
     for method in () if args.skip_load_step else ('model', 'es'):
         r = run_tuning(PlantParams(), ControllerParams(), TunerParams(method=method, **rates),
-                       profile=profile, t_end=900.0 if args.quick else profile.duration)
+                       profile=profile, t_end=900.0 if args.quick else profile.duration,
+                       model=None if method == 'es' else model_for(args.chains),
+                       chains=chains)
         events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]
         before = [w['cost'] for w in r['windows'] if w['t'] < 600.0][-1]
         after = [w['cost'] for w in r['windows'] if 600.0 < w['t'] < 1200.0]
@@ -185,7 +275,7 @@ def main():
               f'1200): cost before {before:.4f}, first after {after[0]:.4f}, last before the '
               f'return {after[-1]:.4f}; events: ' + ('; '.join(
                   f't = {t:.0f} cost {c:.4f} {",".join(e)}' for t, c, e in events) or 'none'))
-        unstable, worst = recheck(r['applied'])
+        unstable, worst = recheck(r['applied'], args.chains)
         print(f'rollbacks {r["rollbacks"]}, applied {len(r["applied"])}, unstable applied '
               f'{unstable}, final cost {r["windows"][-1]["cost"]:.4f}')
         results[f'load_step_{method}'] = {'events': events, 'rollbacks': r['rollbacks'],

@@ -40,7 +40,7 @@ def offline_optimum(plant, params, model, evals=120, starts=3):
     """3^4 grid + bounded Nelder-Mead from the best ``starts`` distinct grid points."""
     lo, hi = params.box()
     span = hi - lo
-    safety = Safety(params.min_margin)
+    safety = Safety(params.min_margin, getattr(model, 'chains', None))
     base = ControllerParams()
 
     def costs(thetas):

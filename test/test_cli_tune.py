@@ -26,6 +26,12 @@ def test_tune_writes_the_record_and_lowers_the_cost(tmp_path):
     (['--tuner', 'g1_min=0.5'], 'g1_min=0.5 must be below'),
     (['--tuner', 'rate_g1=fast'], 'expected a number'),
     (['--profile', 'nope'], "unknown profile 'nope'"),
+    (['--build-table', 'x.json'], 'need --profile'),
+    (['--table', 'auto'], 'need --profile'),
+    (['--table', '/nonexistent/t.json'], 'optimum table /nonexistent/t.json'),
+    (['--profile', 'run_up', '--table', 'auto', '--table-spacing', '0'],
+     '--table-spacing must be positive'),
+    (['--profile', 'run_up', '--build-table', '/nonexistent/t.json'], 'does not exist'),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
     proc = gear_ros('tune', *args, check=False)
@@ -66,3 +72,24 @@ def test_bo_method_lowers_the_cost_and_stays_safe():
     assert summary['method'] == 'bo'
     assert summary['final_cost'] < 0.7 * summary['first_cost']
     assert summary['max_abscissa_applied'] <= -0.01
+
+
+def test_a_built_table_is_used_by_the_run_and_must_fit(tmp_path):
+    profile = tmp_path / 'short.yaml'
+    profile.write_text('segments:\n  - {duration: 40.0, sigma: 0.01}\n')
+    table = tmp_path / 'table.json'
+    built = gear_ros('tune', '--profile', profile, '--build-table', table, '--workers', 1,
+                     '--json')
+    assert json.loads(built.stdout) == {'table': str(table), 'points': 2}
+    run = gear_ros('tune', '--profile', profile, '--table', table, '--periods', 10, '--json',
+                   '--out', tmp_path / 'run.json', '--tuner', 'window_periods=2',
+                   '--tuner', 'settle_periods=1')
+    summary = json.loads(run.stdout)
+    assert summary['final_cost'] < 0.7 * summary['first_cost']
+    record = json.loads((tmp_path / 'run.json').read_text())
+    assert record['state']['optimisations'] >= 1
+    # a table for another box is refused, nothing runs
+    other = gear_ros('tune', '--profile', profile, '--table', table, '--periods', 10,
+                     '--tuner', 'g1_max=0.4', check=False)
+    assert other.returncode == 2 and 'does not fit: box differs' in other.stderr
+    assert len(other.stderr.strip().splitlines()) == 1

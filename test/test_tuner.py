@@ -176,3 +176,137 @@ def test_extremum_seeking_descends_with_its_dither_and_stays_safe():
     # the applied settings carry the dither: g1 oscillates at its period about its estimate
     g1 = np.array([a['setting']['g1'] for a in r['applied']])
     assert np.ptp(g1[-20:]) > 0.0
+
+
+def blocks(tuner, amplitudes, plant=PLANT):
+    """Feed one tuner period (924 samples at dt 0.01) per amplitude; return the decisions."""
+    n = int(math.ceil(plant.forcing_period / plant.dt - 1e-7))
+    start = getattr(tuner, '_t_fed', 0)
+    k = np.arange(start, start + n * len(amplitudes) + 1)
+    tuner._t_fed = k[-1]
+    amp = np.repeat(np.asarray(amplitudes, float), n)
+    amp = np.append(amp, amp[-1])
+    t = k * plant.dt
+    return tuner.feed(t, 0.5 + amp * np.sin(plant.omega * t), plant)
+
+
+TRANSIENT = [1.0, 0.7, 0.5, 0.4, 0.35, 0.33, 0.325, 0.324, 0.324, 0.324, 0.324, 0.324]
+
+
+def expected_transient(tuner, settle, tol, cap):
+    """Return the periods the rule discards for TRANSIENT: fixed, then the geometric tail."""
+    q = math.exp(tuner.safety.abscissa(PLANT, tuner.ctrl) * PLANT.forcing_period)
+    k = settle
+    while tol > 0 and k < cap and abs(TRANSIENT[k] - TRANSIENT[k - 1]) * q / (1 - q) > \
+            tol * TRANSIENT[k]:
+        k += 1
+    return k
+
+
+@pytest.mark.parametrize('tol, cap', [(0.02, 40), (0.0, 40), (0.02, 4), (0.1, 40)])
+def test_windows_wait_until_the_transient_of_a_change_is_over(tol, cap):
+    """After a change: settle_periods periods, then while the estimated tail is too big."""
+    params = TunerParams(apply='log', settle_periods=2, settle_tol=tol, settle_max_periods=cap,
+                         window_periods=2)
+    tuner = FixedTarget(params, ControllerParams())
+    tuner.target = setting_of(tuner.ctrl)
+    tuner.set_ctrl(tuner.ctrl)                      # a change from outside: settle
+    blocks(tuner, TRANSIENT + [0.324] * 4)
+    discarded = expected_transient(tuner, 2, tol, cap)
+    assert discarded == {0.0: 2, 4: 4}.get(tol or cap, discarded)
+    assert tuner.stats['transient_periods'] == discarded
+    first = tuner.history[0]['cost']
+    assert first == pytest.approx(max(TRANSIENT[discarded:discarded + 2]), rel=1e-4)
+
+
+def test_a_setting_near_the_stability_boundary_waits_longer():
+    """The same transient after a slowly decaying setting: more periods are discarded."""
+    params = TunerParams(apply='log', settle_periods=2, window_periods=2)
+    fast_ctrl = ControllerParams()
+    slow_ctrl = ControllerParams(g1=0.3, g2=-0.3, tau_d_T=0.5, tau_v_T=0.113)
+    counts = []
+    for ctrl in (fast_ctrl, slow_ctrl):
+        tuner = FixedTarget(params, ctrl)
+        tuner.target = setting_of(ctrl)
+        tuner.set_ctrl(ctrl)
+        blocks(tuner, TRANSIENT + [0.324] * 4)
+        counts.append(tuner.stats['transient_periods'])
+        assert counts[-1] == expected_transient(tuner, 2, params.settle_tol, 40)
+    slow = Tuner(params, slow_ctrl).safety.abscissa(PLANT, slow_ctrl)
+    fast = Tuner(params, fast_ctrl).safety.abscissa(PLANT, fast_ctrl)
+    assert slow > fast and counts[1] > counts[0]
+
+
+@pytest.mark.parametrize('method', ['model', 'bo'])
+def test_the_model_methods_settle_after_every_applied_setting(method):
+    from gear_ros.loop.tuner import SearchResult
+    params = TunerParams(method=method, settle_periods=3, settle_tol=0.0, window_periods=1)
+    tuner = Tuner(params, ControllerParams())
+    tuner.deferred = True
+    blocks(tuner, [0.3, 0.3])
+    assert tuner.request is not None
+    d = tuner.complete(SearchResult((0.1, -0.05, 0.2, 0.2), 0.1, False, 1))
+    assert d is not None and tuner.ctrl != ControllerParams()
+    blocks(tuner, [0.3] * 3)
+    assert tuner.stats['transient_periods'] == 3 and tuner.request is None
+
+
+def lookahead_requests(sigmas, lookahead=True):
+    """Return (windows, requests) of a deferred model tuner fed one period per sigma."""
+    from gear_ros.loop.tuner import SearchResult
+    params = TunerParams(settle_periods=0, window_periods=1, model_retune=0.0,
+                         model_lookahead=lookahead, apply='log')
+    tuner = Tuner(params, ControllerParams())
+    tuner.deferred = True
+    requests, t = [], 0.0
+    for s in sigmas + [sigmas[-1]]:
+        plant = replace(PLANT, sigma=s)
+        n = int(math.ceil(plant.forcing_period / plant.dt - 1e-7))
+        ts = t + plant.dt * np.arange(n)
+        t = ts[-1] + plant.dt
+        xs = 0.5 + 0.3 * np.sin(plant.omega * ts)
+        while ts.size:
+            tuner.feed(ts, xs, plant)
+            ts, xs = ts[tuner.consumed:], xs[tuner.consumed:]
+            if tuner.request is not None:
+                requests.append(tuner.request)
+                tuner.complete(SearchResult(tuple(setting_of(tuner.ctrl)), 0.1, False, 1))
+    return tuner.history, requests
+
+
+def test_the_model_optimises_ahead_along_a_ramp_but_not_across_a_step():
+    ramp = [-0.1 + 0.01 * i for i in range(6)]
+    windows, requests = lookahead_requests(ramp)
+    assert len(requests) == len(windows) == 6
+    ahead_of = 0
+    for i, (w, req) in enumerate(zip(windows, requests)):
+        if i < 2:
+            assert req.plant.sigma == w['op'][0]          # no drift known yet
+            continue
+        drift = (w['op'][0] - windows[i - 1]['op'][0]) / (w['t'] - windows[i - 1]['t'])
+        ahead = 0.5 * replace(PLANT, sigma=w['op'][0]).forcing_period
+        assert req.plant.sigma == pytest.approx(w['op'][0] + drift * ahead, rel=1e-12)
+        ahead_of += req.plant.sigma > w['op'][0] + 1e-6
+    assert ahead_of >= 3
+    plain_windows, plain = lookahead_requests(ramp, lookahead=False)
+    # without lookahead (or across a step) a search is for the measured point itself; a
+    # window at the point of the one before needs none
+    assert [r.plant.sigma for r in plain] == [w['op'][0] for w in plain_windows][:len(plain)]
+    step = [0.0, 0.0, 0.0, 0.05, 0.05, 0.05]
+    _, requests = lookahead_requests(step)
+    assert [r.plant.sigma for r in requests] == [0.0, 0.05]
+
+
+def test_the_chain_model_brings_the_chain_aware_safety_test():
+    from gear_ros.loop.chain_stability import abscissa
+    from gear_ros.loop.presets import preset
+    sensor, actuator, _ = preset('lab')
+    ctrl = ControllerParams(g1=0.3, g2=-0.26, tau_d_T=0.05, tau_v_T=0.75)
+    lab = Tuner(TunerParams(), ControllerParams(), model='lab')
+    assert lab.model.spec == 'lab' and lab.model.chains[0] == sensor
+    chain = abscissa(PLANT, ctrl, sensor, actuator)
+    assert lab.safety.abscissa(PLANT, ctrl) == pytest.approx(chain, rel=1e-9)
+    plain = Tuner(TunerParams(), ControllerParams()).safety.abscissa(PLANT, ctrl)
+    assert abs(plain - chain) > 0.05           # the chains move the rightmost root
+    with pytest.raises(ValueError, match='unknown chain preset'):
+        Tuner(TunerParams(), ControllerParams(), model='rig9')

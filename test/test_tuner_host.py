@@ -19,11 +19,11 @@ from gear_ros.loop.tuner_host import InlineExecutor, TunerHost
 import numpy as np
 import pytest
 
-PARAMS = TunerParams(window_periods=2, settle_periods=1, rate_g1=0.05, rate_g2=0.05,
-                     rate_tau_d_T=0.05, rate_tau_v_T=0.05, model_retune=0.005)
+PARAMS = TunerParams(window_periods=2, settle_periods=1, settle_tol=0.0, rate_g1=0.05,
+                     rate_g2=0.05, rate_tau_d_T=0.05, rate_tau_v_T=0.05, model_retune=0.005)
 
 
-def fake_search(req, model=None, safety=None):
+def fake_search(req, model=None, safety=None, table=None):
     """Return a deterministic target from the request: its operating point and number."""
     s = req.plant.sigma
     theta = (0.15 + 0.3 * s, -0.1 - 0.2 * s, 0.25 + 0.1 * (req.index % 3), 0.3)

@@ -109,3 +109,39 @@ def test_tuner_node_plays_the_plant_profile_per_step(ros_context):
             assert tuner.plant_at(k).f == plant_p.f
     finally:
         tuner.destroy_node()
+
+
+def test_tuner_node_takes_the_chain_model_and_an_optimum_table(ros_context, tmp_path):
+    """``model`` and ``optimum_table``: the worker's request names both; bad ones refuse."""
+    from dataclasses import replace
+    from gear_ros.loop import optimum_table as ot
+    from gear_ros.loop.tuner import TunerParams
+    plant_p, ctrl_p = load_scenario('baseline')
+    params = [Parameter(k, value=v) for k, v in {**vars(plant_p), **vars(ctrl_p)}.items()
+              if k != 'enabled']
+    lo, hi = TunerParams().box()
+    point = (0.0, plant_p.f0, plant_p.f, plant_p.kf)
+
+    def table_file(name, plant, model):
+        key = ot.table_key(plant, ctrl_p, TunerParams(), model)
+        ot.OptimumTable(key, [point], [[(0.5 * (lo + hi), 0.2)]]).save(tmp_path / name)
+        return str(tmp_path / name)
+
+    good = table_file('lab.json', plant_p, 'lab')
+    tuner = TunerNode(context=ros_context, parameter_overrides=params + [
+        Parameter('model', value='lab'), Parameter('optimum_table', value=good)])
+    try:
+        assert tuner.tuner.model.spec == 'lab' and tuner.tuner.safety.chains is not None
+        req = tuner.tuner.make_request(plant_p)
+        assert req.model == 'lab' and req.table == good
+    finally:
+        tuner.destroy_node()
+    for extra, message in (
+            ([Parameter('optimum_table', value=good)], 'does not fit: model differs'),
+            ([Parameter('optimum_table', value=table_file(
+                'other.json', replace(plant_p, d1=0.3), 'ideal'))], 'built for another plant'),
+            ([Parameter('optimum_table', value=str(tmp_path / 'none.json'))], 'none.json'),
+            ([Parameter('model', value='rig9')], 'unknown chain preset')):
+        with pytest.raises(ValueError, match=message) as err:
+            TunerNode(context=ros_context, parameter_overrides=params + extra)
+        assert '\n' not in str(err.value)

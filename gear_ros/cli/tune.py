@@ -3,8 +3,13 @@
 
 ``--check FILE.mcap`` instead reads a recording (``gear-ros bringup --tuner ... --record``)
 and re-checks every setting the controller took (its ``/parameter_events``) with a fresh
-exact stability computation at every static load ``f0`` the plant reported: exit 1 when one
-is unstable or within the margin.
+exact stability computation at every static load ``f0`` the plant reported (with ``--chains``,
+the chain-aware one): exit 1 when one is unstable or within the margin.
+
+``--build-table FILE`` instead computes the optimum table along ``--profile``'s path
+(:mod:`gear_ros.loop.optimum_table`; the model of ``--chains``, the box and margin of the
+``--tuner`` overrides) and writes it; ``--table FILE`` (or ``auto``: the cached table of the
+profile, built on first use) gives it to the model and bo methods.
 """
 import json
 from pathlib import Path
@@ -27,6 +32,17 @@ def add_arguments(parser):
     parser.add_argument('--chains', choices=('ideal', 'lab', 'degraded'), default='ideal',
                         help='sensor, actuator and load chain preset of the plant; model and '
                              'bo then use the chain model (default: ideal)')
+    parser.add_argument('--table', metavar='FILE|auto',
+                        help='optimum table for the model and bo methods: a file from '
+                             '--build-table, or auto (the one of the profile, cached; built '
+                             'on first use)')
+    parser.add_argument('--build-table', type=Path, metavar='FILE',
+                        help='compute the optimum table along --profile, write it, and stop')
+    parser.add_argument('--table-spacing', type=float, default=0.01,
+                        help='--build-table/--table auto: largest step between table points '
+                             'in sigma, f0, f and kf (default 0.01)')
+    parser.add_argument('--workers', type=positive_int, default=None,
+                        help='--build-table/--table auto: processes (default: every core)')
     parser.add_argument('--check', type=Path, metavar='FILE.mcap',
                         help='re-check the settings applied in a recording (no tuning run)')
     parser.add_argument('--margin', type=float, default=None,
@@ -71,9 +87,12 @@ def tuner_params(method, overrides):
     return params
 
 
-def check_recording(path, plant, ctrl, min_margin):
+def check_recording(path, plant, ctrl, min_margin, chains=None):
     """
     Return the settings the controller took in recording ``path``, each re-checked.
+
+    ``chains``: ``(SensorParams, ActuatorParams)`` of the loop: the chain-aware abscissa
+    (:func:`gear_ros.loop.chain_stability.abscissa`) instead of the plain equilibrium's.
 
     A dict: ``settings`` (each ``{'log_time_ns', 'setting', 'abscissa'}``: the worst
     rightmost root over the ``f0`` values seen), ``f0`` (the static loads checked),
@@ -96,6 +115,11 @@ def check_recording(path, plant, ctrl, min_margin):
         current = replace(current, **events[log_ns])
         worst = -math.inf
         for f0 in f0s:
+            if chains is not None:
+                from gear_ros.loop.chain_stability import abscissa
+                a = abscissa(replace(plant, f0=f0), current, *chains[:2])
+                worst = max(worst, a if math.isfinite(a) else math.inf)
+                continue
             try:
                 res = equilibrium_stability(replace(plant, f0=f0), current)
                 a = res.spectrum.abscissa if res.stable or math.isfinite(
@@ -115,8 +139,12 @@ def _run_check(args, plant, ctrl):
     if not args.check.is_file():
         raise UsageError(f'--check {args.check}: no such file')
     margin = TunerParams().min_margin if args.margin is None else args.margin
+    chains = None
+    if args.chains != 'ideal':
+        from gear_ros.loop.presets import preset
+        chains = preset(args.chains)
     try:
-        report = check_recording(args.check, plant, ctrl, margin)
+        report = check_recording(args.check, plant, ctrl, margin, chains)
     except (ValueError, OSError) as exc:
         raise UsageError(f'--check {args.check}: {exc}') from None
     if args.json:
@@ -130,27 +158,70 @@ def _run_check(args, plant, ctrl):
     return 1 if report['unstable'] else 0
 
 
+def _table(args, plant, ctrl, params, profile):
+    """Return the optimum table of ``--table``/``--build-table`` (None: none)."""
+    import os
+    import time
+    from gear_ros.loop import optimum_table as ot
+    from gear_ros.loop import table_builder
+    if args.build_table is None and args.table in (None, ''):
+        return None
+    if args.build_table is not None or args.table == 'auto':
+        if profile is None:
+            raise UsageError('--build-table and --table auto need --profile (the path)')
+        if not args.table_spacing > 0:
+            raise UsageError(f'--table-spacing must be positive, got {args.table_spacing:g}')
+        if args.build_table is not None and not args.build_table.parent.exists():
+            raise UsageError(f'directory {args.build_table.parent} does not exist')
+        try:
+            points = ot.path_points(profile, plant, args.table_spacing)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        workers = args.workers or os.cpu_count() or 1
+        t0 = time.perf_counter()
+        if args.build_table is not None:
+            table = table_builder.build_table(plant, ctrl, params, points, args.chains, workers)
+            table.save(args.build_table)
+        else:
+            table = table_builder.table_for(plant, ctrl, params, points, args.chains, workers)
+        print(f'optimum table {table.path}: {len(table)} points along {profile.name}, '
+              f'{time.perf_counter() - t0:.1f} s', file=__import__('sys').stderr)
+        return table
+    try:
+        table = ot.OptimumTable.load(args.table)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    problems = table.mismatches(ctrl, params, args.chains, plant)
+    if problems:
+        raise UsageError(f'--table {args.table} does not fit: ' + '; '.join(problems))
+    return table
+
+
 def run(args):
     """Run the verb."""
     from gear_ros.loop.profiles import load_profile
     from gear_ros.loop.tune_offline import run_tuning
-    from gear_ros.loop.tuner import ChainModel
+    from gear_ros.loop.tuner import model_for
     plant, ctrl = resolve(args)
     if args.check is not None:
         return _run_check(args, plant, ctrl)
     params = tuner_params(args.method, args.tuner_overrides)
-    chains = model = None
+    chains = None
+    model = None if args.method == 'es' else model_for(args.chains)
     if args.chains != 'ideal':
         from gear_ros.loop.presets import preset
-        lab = preset(args.chains)
-        chains = (*lab, 0)
-        model = None if args.method == 'es' else ChainModel(*lab)
+        chains = (*preset(args.chains), 0)
     profile = None
     if args.profile:
         try:
             profile = load_profile(args.profile, plant)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    table = _table(args, plant, ctrl, params, profile)
+    if args.build_table is not None:
+        print(json.dumps({'table': table.path, 'points': len(table)}) if args.json else
+              f'{table.path}: {len(table)} points')
+        return 0
     if args.out is not None and not args.out.parent.exists():
         raise UsageError(f'directory {args.out.parent} does not exist')
     if args.periods is not None:
@@ -159,7 +230,8 @@ def run(args):
         kw = {'t_end': profile.duration}
     else:
         kw = {'periods': 100}
-    record = run_tuning(plant, ctrl, params, profile=profile, chains=chains, model=model, **kw)
+    record = run_tuning(plant, ctrl, params, profile=profile, chains=chains, model=model,
+                        table=table, **kw)
     summary = {'scenario': str(args.scenario), 'profile': profile.name if profile else None,
                'method': params.method, 'status': record['status'],
                'final': record['final'], 'final_cost': record['state']['cost'],

@@ -20,14 +20,14 @@ LOCKSTEP = PlantTiming(mode='lockstep', wait_for_subscribers=0)
 
 
 def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, model=None,
-               trace_every=10, chains=None):
+               trace_every=10, chains=None, table=None):
     """
     Run the tuner for ``t_end`` (sim time) or ``periods`` (of the starting forcing period).
 
     ``chains``: the plant's sensor, actuator and load chains, ``(SensorParams,
     ActuatorParams, LoadParams, seed)`` (``PlantLoop``'s; default ideal). The tuner sees what the
     sensor measured (as the node does: the measured joint of ``/gear/state``); the trace
-    holds the true ``x``.
+    holds the true ``x``. ``model``, ``table``: the tuner's (:class:`~gear_ros.loop.tuner.Tuner`).
 
     Returns a dict: ``windows`` (per window: t, cost, operating point, setting, events),
     ``applied`` (t, setting, reason, abscissa of the setting), ``trace`` (t, x every
@@ -37,7 +37,7 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     if (t_end is None) == (periods is None):
         raise ValueError('give exactly one of t_end or periods')
     loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile, chains=chains)
-    tuner = Tuner(params, ctrl, model)
+    tuner = Tuner(params, ctrl, model, table)
     start_plant = loop.plant.plant
     if t_end is None:
         t_end = periods * start_plant.forcing_period

@@ -82,6 +82,9 @@ DISTINCT = 0.1              # box fraction (max norm) between distinct starts / 
 BO_INIT, BO_ITER = 8, 24    # bo: random probes and GP-guided probes per optimisation
 BO_ACQ = (1000, 2)          # bo: random points and L-BFGS-B restarts per acquisition
 BO_CAP = 10.0               # bo: costs above this (unsafe, diverged) score as this
+DRIFT_AGREE = 0.25          # model lookahead: relative agreement of two drifts (a ramp)
+TABLE_STARTS = 2            # model with a table: local searches from its best candidates
+BO_TABLE_ITER = 8           # bo with a table: GP-guided probes per optimisation
 MODEL_SETTINGS = {'min_periods': 15, 'max_periods': 150, 'tol': 1e-3, 'settle': 3}
 PERIODS = 'forcing periods'
 
@@ -102,6 +105,11 @@ class TunerParams:
                                 bounds=(1, 1000))
     settle_periods: int = param(4, 'Periods discarded after an applied change', unit=PERIODS,
                                 bounds=(0, 1000))
+    settle_tol: float = param(0.02, 'After settle_periods, periods are discarded until one '
+                              'costs within this fraction of the one before (the transient '
+                              'is over); 0: settle_periods only', bounds=(0.0, 1.0))
+    settle_max_periods: int = param(40, 'At most this many periods discarded after a change',
+                                    unit=PERIODS, bounds=(0, 10000))
     g1_min: float = param(0.0, 'Box: lower bound of g1', bounds=(-2.0, 2.0))
     g1_max: float = param(0.3, 'Box: upper bound of g1', bounds=(-2.0, 2.0))
     g2_min: float = param(-0.3, 'Box: lower bound of g2', bounds=(-2.0, 2.0))
@@ -134,6 +142,11 @@ class TunerParams:
                                 'much', bounds=(0.0, 10.0))
     model_evals: int = param(60, 'Model: Nelder-Mead evaluations per optimisation',
                              bounds=(1, 10000))
+    table_evals: int = param(30, 'Model with an optimum table: Nelder-Mead evaluations per '
+                             'local search from its candidates', bounds=(1, 10000))
+    model_lookahead: bool = param(True, 'Model: optimise for the operating point expected '
+                                  'mid-way through the next window (the drift of the last '
+                                  'two windows, when they agree: a ramp, not a step)')
 
     def box(self):
         """Return ``(lo, hi)`` arrays over ``TUNED``."""
@@ -174,28 +187,40 @@ def operating_point(plant):
 
 
 class Safety:
-    """The stability test of a setting at a plant (cached: it depends on d1, d2, eta, f0)."""
+    """
+    The stability test of a setting at a plant (cached: it depends on d1, d2, eta, f0).
 
-    def __init__(self, min_margin):
+    ``chains``: ``(SensorParams, ActuatorParams)`` of the plant's loop: the test is then the
+    augmented system's (:func:`gear_ros.loop.chain_stability.abscissa`: filters, bandwidth,
+    delays and hold in the equilibrium's linearisation), else the plain equilibrium's.
+    """
+
+    def __init__(self, min_margin, chains=None):
         self.min_margin = min_margin
+        self.chains = None if chains is None else tuple(chains[:2])
         self._cache = {}
 
     def abscissa(self, plant, ctrl):
         """Return the rightmost root's real part of the equilibrium (NaN: no equilibrium)."""
-        from gear_ros.core.stability import equilibrium_stability
         key = (plant.d1, plant.d2, plant.eta, plant.f0, plant.dt) + tuple(setting_of(ctrl)) + (
             ctrl.enabled,)
         if key not in self._cache:
-            try:
-                res = equilibrium_stability(plant, ctrl)
-                a = res.spectrum.abscissa if res.spectrum.converged or res.stable else math.nan
-                a = a if res.stable or not math.isnan(a) else math.nan
-            except ValueError:
-                a = math.nan
             if len(self._cache) > 100000:
                 self._cache.clear()
-            self._cache[key] = a
+            self._cache[key] = self._compute(plant, ctrl)
         return self._cache[key]
+
+    def _compute(self, plant, ctrl):
+        if self.chains is not None:
+            from gear_ros.loop.chain_stability import abscissa
+            return abscissa(plant, ctrl, *self.chains)
+        from gear_ros.core.stability import equilibrium_stability
+        try:
+            res = equilibrium_stability(plant, ctrl)
+        except ValueError:
+            return math.nan
+        a = res.spectrum.abscissa if res.spectrum.converged or res.stable else math.nan
+        return a if res.stable or not math.isnan(a) else math.nan
 
     def safe(self, plant, ctrl):
         """Return True when the equilibrium is stable with ``min_margin``."""
@@ -205,6 +230,8 @@ class Safety:
 
 class Model:
     """The offline model's cost of a setting at an operating point (``steady_batch``)."""
+
+    spec = 'ideal'               # what :func:`model_for` makes it from (a worker's copy)
 
     def __init__(self, control='sampled', settings=None):
         self.control = control
@@ -231,9 +258,15 @@ class ChainModel(Model):
     about 0.3 s each on this machine at ``periods = 100``.
     """
 
-    def __init__(self, sensor, actuator, load, seed=0, periods=100, window=20):
-        """Take the chains (``loop.presets.preset("lab")`` gives the lab rig's)."""
+    def __init__(self, sensor, actuator, load, seed=0, periods=100, window=20, spec=None):
+        """
+        Take the chains (``loop.presets.preset("lab")`` gives the lab rig's).
+
+        ``spec``: the preset name they came from (:func:`model_for` sets it), so that a worker
+        process can make the same model; None: chains of its own (no worker searches).
+        """
         super().__init__()
+        self.spec = spec
         self.chains = (sensor, actuator, load)
         self.seed, self.periods, self.window = int(seed), int(periods), int(window)
 
@@ -267,21 +300,34 @@ class Tuner:
     The tuner (see the module doc): :meth:`feed` samples, get back :class:`Decision` s.
 
     ``ctrl``: the controller parameters in force (their untuned fields are kept).
-    ``model``: a :class:`Model` (the ``model`` method needs it; default: one is made).
+    ``model``: a :class:`Model` or a :func:`model_for` spec (``ideal``, ``lab``, ...; the
+    model methods use it; default: ideal). ``table``: an
+    :class:`~gear_ros.loop.optimum_table.OptimumTable` or its file (the model methods start
+    from its optima where it covers the operating point; default: none).
     """
 
-    def __init__(self, params, ctrl, model=None):
+    def __init__(self, params, ctrl, model=None, table=None):
         errors = validate_tuner(params)
         if errors:
             raise ValueError('; '.join(errors))
         self.params = params
         self.ctrl = ctrl                       # the setting in force (applied last)
-        self.model = model or Model()
-        self.safety = Safety(params.min_margin)
+        self.model = model_for(model) if isinstance(model, str) else (model or Model())
+        if isinstance(table, str):
+            from gear_ros.loop.optimum_table import OptimumTable
+            table = OptimumTable.load(table)
+        if table is not None:
+            problems = table.mismatches(ctrl, params, self.model.spec)
+            if problems:
+                raise ValueError(f'optimum table {table.path or ""} does not fit: '
+                                 + '; '.join(problems))
+        self.table = table
+        self._ops = []                         # model: (t, operating point) per window
+        self.safety = Safety(params.min_margin, getattr(self.model, 'chains', None))
         self.lo, self.hi = params.box()
         self.stats = {'periods': 0, 'windows': 0, 'applied': 0, 'unsafe_rejected': 0,
                       'rollbacks': 0, 'optimisations': 0, 'trials': 0,
-                      'model_evaluations': 0}
+                      'model_evaluations': 0, 'transient_periods': 0}
         self.history = []                      # per window: dict (see :meth:`_window_done`)
         self.best = None                       # (cost, setting tuple, operating point)
         self.cost = math.nan
@@ -290,6 +336,8 @@ class Tuner:
         self._period_len = None
         self._periods = []                     # (hi, lo, sum, sumsq, n) per period
         self._settle = 0
+        self._settling = None                  # (periods discarded, last period's cost)
+        self._settled = params.settle_periods  # periods the last transient took
         self._last_apply_period = 0
         self._good = None                      # (cost, ctrl) of the last good window
         self._z_hat = None
@@ -327,7 +375,7 @@ class Tuner:
         """Follow a setting changed outside the tuner (by hand, or refused by the controller)."""
         self.ctrl = ctrl
         self._z_hat, self._target, self._good = None, None, None
-        self._settle = self.params.settle_periods
+        self._settle, self._settling = self.params.settle_periods, None
 
     @property
     def state(self):
@@ -380,11 +428,11 @@ class Tuner:
             return None
         self._periods.append((xs.max(), xs.min(), xs.sum(), (xs * xs).sum(), xs.size))
         self.last_events = []
-        if self._settle > 0:
-            self._settle -= 1
+        per_period = self._measure(*self._periods[-1])
+        if self._transient(plant, per_period):
+            self.stats['transient_periods'] += 1
             self._periods = []
             return None
-        per_period = self._measure(*self._periods[-1])
         if not self.params.active:
             self._periods = self._periods[-self.params.window_periods:]
             return None
@@ -393,6 +441,39 @@ class Tuner:
         if len(self._periods) < self.params.window_periods:
             return None
         return self._window_done(plant, t, n_period)
+
+    def _transient(self, plant, cost):
+        """
+        Return True while the period just measured belongs to the transient of a change.
+
+        The first ``settle_periods`` periods after an applied change always do. After them,
+        with ``settle_tol`` > 0, a period does while the transient left is estimated above
+        ``settle_tol`` of its cost, up to ``settle_max_periods`` periods in all: the
+        transient decays by ``q = exp(a T)`` per forcing period ``T``, ``a`` the rightmost
+        root's real part of the setting in force (the safety test's), so what is left after
+        a period that changed the cost by ``d`` is about ``d q / (1 - q)`` (the geometric
+        tail). A setting near the stability boundary (``a`` near ``-min_margin``) decays
+        slowly, and a small change per period then still leaves much of the transient.
+        """
+        p = self.params
+        if self._settle > 0:
+            self._settle -= 1
+            n, _ = self._settling or (0, math.nan)
+            self._settling = (n + 1, cost)
+            return True
+        if self._settling is None:
+            return False
+        n, before = self._settling
+        a = self.safety.abscissa(plant, self.ctrl)
+        q = math.exp(a * plant.forcing_period) if math.isfinite(a) and a < 0.0 else 1.0
+        left = abs(cost - before) * q / (1.0 - q) if q < 1.0 else math.inf
+        if p.settle_tol > 0.0 and n < p.settle_max_periods and not left <= \
+                p.settle_tol * abs(cost):
+            self._settling = (n + 1, cost)
+            return True
+        self._settled = n
+        self._settling = None
+        return False
 
     def _window_cost(self):
         w = self._periods[-self.params.window_periods:]
@@ -471,7 +552,8 @@ class Tuner:
             self.stats['applied'] += 1
             self._last_apply_period = self.stats['periods']
             self._settle = self.params.settle_periods if (
-                force or self.params.method == 'model') else 0
+                force or self.params.method != 'es') else 0
+            self._settling = None
         return Decision(t, tuple(setting_of(ctrl)), reason, cost)
 
     # ---- extremum seeking (per period) ----
@@ -522,6 +604,8 @@ class Tuner:
                              'setting': measured, 'events': list(self.last_events)})
         if d is not None:
             return d
+        self._ops = (self._ops + [(t, operating_point(plant))])[-3:]
+        plant = self._expected_plant(plant)
         op = operating_point(plant)
         moved = self._target is None or max(
             abs(a - b) for a, b in zip(op, self._target[0])) > p.model_retune
@@ -535,6 +619,34 @@ class Tuner:
             self._fresh = moved
             self._target = (op, self.optimise(plant))
         return self._step_to_target(plant, t, cost)
+
+    def _expected_plant(self, plant):
+        """
+        Return ``plant`` at the operating point expected mid-way through the next window.
+
+        With ``model_lookahead``, when the drift of the operating point over the last two
+        windows agrees (each component within ``DRIFT_AGREE`` of the other: a ramp, not a
+        step), it is extrapolated over ``s + window_periods / 2`` forcing periods, ``s`` the
+        periods the last transient took (at least ``settle_periods``); otherwise (or when that
+        point is not a valid plant) ``plant`` itself.
+        """
+        from gear_ros.core.params import validate_plant
+        p = self.params
+        if not p.model_lookahead or len(self._ops) < 3:
+            return plant
+        (t0, a), (t1, b), (t2, c) = self._ops
+        if t1 <= t0 or t2 <= t1:
+            return plant
+        d_old = (np.array(b) - np.array(a)) / (t1 - t0)
+        d_new = (np.array(c) - np.array(b)) / (t2 - t1)
+        if not np.any(d_new) or np.any(
+                np.abs(d_new - d_old) > DRIFT_AGREE * np.abs(d_new) + 1e-15):
+            return plant
+        ahead = (max(p.settle_periods, self._settled) + 0.5 * p.window_periods) \
+            * plant.forcing_period
+        expected = replace(plant, **dict(zip(('sigma', 'f0', 'f', 'kf'),
+                                             (float(v) for v in np.array(c) + d_new * ahead))))
+        return plant if validate_plant(expected) else expected
 
     def _step_to_target(self, plant, t, cost):
         cand = self._safe_step(plant, self._target[1])
@@ -554,7 +666,9 @@ class Tuner:
         return SearchRequest(plant=plant, ctrl=self.ctrl, params=self.params,
                              starts=tuple(tuple(float(v) for v in th) for th in starts),
                              grid=bool(fresh or self._seed is None),
-                             index=self.stats['optimisations'] + 1)
+                             index=self.stats['optimisations'] + 1,
+                             model=self.model.spec or '',
+                             table='' if self.table is None else (self.table.path or ''))
 
     def finish(self, result):
         """Take a :class:`SearchResult`: the new target, warm start and remembered optima."""
@@ -563,11 +677,15 @@ class Tuner:
         theta = np.asarray(result.theta, float)
         self._refine = result.exhausted
         self._seed = theta
-        z = (theta - self.lo) / (self.hi - self.lo)
-        kept = [(th, v) for th, v in self._optima
-                if np.max(np.abs((np.asarray(th) - self.lo) / (self.hi - self.lo) - z))
-                > DISTINCT]
-        self._optima = ([(theta, result.value)] + kept)[:MEMORY]
+        found = [(theta, result.value)] + [(np.asarray(th, float), v)
+                                           for th, v in result.optima[1:]]
+        kept = []
+        for th, v in found + self._optima:       # newest first, at least DISTINCT apart
+            z = (np.asarray(th) - self.lo) / (self.hi - self.lo)
+            if all(np.max(np.abs((np.asarray(k) - self.lo) / (self.hi - self.lo) - z))
+                   > DISTINCT for k, _ in kept):
+                kept.append((th, v))
+        self._optima = kept[:MEMORY]
         return theta
 
     def complete(self, result):
@@ -583,7 +701,7 @@ class Tuner:
         """Return the model optimum over the box at ``plant`` (safe settings only)."""
         req = self.make_request(plant, self._fresh)
         self._fresh = True
-        return self.finish(search(req, self.model, self.safety))
+        return self.finish(search(req, self.model, self.safety, self.table or False))
 
 
 @dataclass(frozen=True)
@@ -596,6 +714,8 @@ class SearchRequest:
     starts: tuple = ()            # settings to start from (warm start, remembered optima)
     grid: bool = True             # also the 3^4 grid (model) or random probes (bo)
     index: int = 1                # the optimisation's number (the bo seed)
+    model: str = 'ideal'          # the model (:func:`model_for`): ideal, lab, degraded
+    table: str = ''               # an optimum table file (:mod:`optimum_table`), '' none
 
 
 @dataclass(frozen=True)
@@ -606,6 +726,8 @@ class SearchResult:
     value: float
     exhausted: bool
     evaluations: int
+    optima: tuple = ()            # every distinct local optimum found: ((theta, value), ...)
+    from_table: bool = False      # the starts came from an optimum table (no grid)
 
 
 def model_cost(model, safety, ctrl, plant, thetas):
@@ -633,24 +755,34 @@ def _distinct(points, k):
     return chosen
 
 
-def search(req, model=None, safety=None):
+def search(req, model=None, safety=None, table=None):
     """
     Minimise the model over the box at ``req.plant``: the search behind ``model`` and ``bo``.
 
     ``model``: candidates are the starts (warm start, remembered local optima) and, when
     ``req.grid``, a 3^4 grid; bounded Nelder-Mead runs from the best ``GLOBAL_STARTS``
     distinct candidates (a warm start alone stays in its basin when the optimum jumps to
-    another one as the operating point moves). ``bo``: bayes_opt's Gaussian-process
-    optimiser (expected improvement, seeded with ``req.index``: deterministic) over the box,
-    probing the starts first, then ``BO_INIT`` random (on a fresh search) and ``BO_ITER``
-    guided points, on the log cost; unsafe settings score as ``BO_CAP``, so they are never
-    the result.
+    another one as the operating point moves), at most ``model_evals`` evaluations each.
+    ``bo``: bayes_opt's Gaussian-process optimiser (expected improvement, seeded with
+    ``req.index``: deterministic) over the box, probing the starts first, then ``BO_INIT``
+    random (on a fresh search) and ``BO_ITER`` guided points, on the log cost; unsafe
+    settings score as ``BO_CAP``, so they are never the result.
+
+    With an optimum table (``table``, else the file ``req.table``) that covers the operating
+    point (:meth:`~gear_ros.loop.optimum_table.OptimumTable.candidates`), its optima
+    interpolated to the point are the first starts, re-evaluated at the point, and replace
+    the grid and the random probes: Nelder-Mead runs from the best ``TABLE_STARTS`` with at
+    most ``table_evals`` evaluations each, bo makes ``BO_TABLE_ITER`` guided probes.
+
     Settings that fail the safety test cost ``UNSAFE_COST``; the result is always safe or
-    the first start (the setting in force when nothing safe is found).
+    the first start (the setting in force when nothing safe is found). ``optima`` lists
+    every distinct local optimum found, best first.
     """
     p = req.params
-    model = model or worker_model()
-    safety = safety or worker_safety(p.min_margin)
+    model = model or worker_model(req.model)
+    safety = safety or worker_safety(p.min_margin, req.model)
+    if table is None:
+        table = worker_table(req.table)
     lo, hi = p.box()
     span = hi - lo
     before = model.evaluations
@@ -668,41 +800,59 @@ def search(req, model=None, safety=None):
     def f(z):
         return float(f_theta([lo + np.clip(z, 0, 1) * span])[0])
 
-    starts = [np.clip((np.asarray(th) - lo) / span, 0.0, 1.0) for th in req.starts]
+    def to_z(thetas):
+        return [np.clip((np.asarray(th, float) - lo) / span, 0.0, 1.0) for th in thetas]
+
+    looked_up = table.candidates(operating_point(req.plant), p.model_retune) if (
+        table and not table.mismatches(req.ctrl, p, req.model, req.plant)) else []
+    starts = to_z(looked_up) + to_z(req.starts)
+    grid = req.grid and not looked_up
     if p.method == 'bo':
-        best_z, exhausted = _bo(req, f, starts)
+        f_theta([lo + z * span for z in starts])
+        best_z, exhausted = _bo(req, f, starts, grid,
+                                BO_TABLE_ITER if looked_up else BO_ITER)
+        found = [(f(best_z), best_z)]
     else:
-        best_z, exhausted = _nelder_mead(req, f_theta, f, starts, lo, span)
+        if looked_up:
+            f_theta([lo + z * span for z in starts])      # one batched model call
+        found, exhausted = _nelder_mead(
+            f_theta, f, starts, grid, lo, span, p.table_evals if looked_up else p.model_evals,
+            TABLE_STARTS if looked_up else GLOBAL_STARTS)
+        best_z = found[0][1]
     theta = lo + np.clip(best_z, 0.0, 1.0) * span
+    optima = tuple((tuple(float(v) for v in lo + np.clip(z, 0, 1) * span), float(c))
+                   for c, z in found if c < UNSAFE_COST)
     return SearchResult(tuple(float(v) for v in theta), f(best_z), exhausted,
-                        model.evaluations - before)
+                        model.evaluations - before, optima, bool(looked_up))
 
 
-def _nelder_mead(req, f_theta, f, starts, lo, span):
+def _nelder_mead(f_theta, f, starts, grid, lo, span, budget, n_starts):
+    """Return ``([(cost, z)] distinct local optima, best first; exhausted)``."""
     from scipy.optimize import minimize
-    p = req.params
     cands = [(f(z), z) for z in starts]
-    if req.grid or not cands:
+    if grid or not cands:
         axes = [np.linspace(0.0, 1.0, 3)] * len(TUNED)
         grid = np.array(np.meshgrid(*axes, indexing='ij')).reshape(len(TUNED), -1).T
         costs = f_theta(lo + grid * span)
         cands += list(zip(costs, grid))
     cands.sort(key=lambda c: c[0])
-    chosen = _distinct(cands, GLOBAL_STARTS) or cands[:1]
-    best, exhausted = None, False
-    for _, z0 in chosen:                 # one local search per start, the best result
+    chosen = _distinct(cands, n_starts) or cands[:1]
+    found, exhausted = [], False
+    for _, z0 in chosen:                 # one local search per start
         signs = np.where(z0 < 0.5, 1.0, -1.0)
         simplex = [z0] + [np.clip(z0 + 0.15 * signs[i] * np.eye(len(TUNED))[i], 0.0, 1.0)
                           for i in range(len(TUNED))]
         res = minimize(f, z0, method='Nelder-Mead', bounds=[(0.0, 1.0)] * len(TUNED),
-                       options={'maxfev': p.model_evals, 'initial_simplex': simplex,
+                       options={'maxfev': budget, 'initial_simplex': simplex,
                                 'xatol': 1e-3, 'fatol': 1e-4})
-        if best is None or res.fun < best.fun:
-            best, exhausted = res, bool(res.nfev >= p.model_evals)
-    return np.asarray(best.x), exhausted
+        if not found or res.fun < found[0][0]:
+            exhausted = bool(res.nfev >= budget)
+        found.append((float(res.fun), np.clip(np.asarray(res.x), 0.0, 1.0)))
+    found.sort(key=lambda c: c[0])
+    return _distinct(found, len(found)) or found[:1], exhausted
 
 
-def _bo(req, f, starts):
+def _bo(req, f, starts, grid, n_iter):
     from bayes_opt import acquisition, BayesianOptimization
 
     class Acquisition(acquisition.ExpectedImprovement):
@@ -729,7 +879,7 @@ def _bo(req, f, starts):
     # the library prints "Data point ... is not unique" to stdout for a point probed again
     with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
         warnings.simplefilter('ignore')
-        opt.maximize(init_points=BO_INIT if req.grid or not starts else 0, n_iter=BO_ITER)
+        opt.maximize(init_points=BO_INIT if grid or not starts else 0, n_iter=n_iter)
     best = np.array([opt.max['params'][n] for n in names])
     if f(best) >= UNSAFE_COST:           # nothing safe found: keep the first start
         return (starts[0] if starts else best), False
@@ -739,16 +889,45 @@ def _bo(req, f, starts):
 _WORKER = {}
 
 
-def worker_model():
-    """Return this process's :class:`Model` (a worker keeps one across searches)."""
-    return _WORKER.setdefault('model', Model())
+def model_for(spec):
+    """
+    Return a new model for ``spec``: ``ideal`` (:class:`Model`) or a chain preset name.
+
+    A chain preset (``lab``, ``degraded``: ``loop.presets``) gives the :class:`ChainModel`
+    of those chains; an unknown name raises ``ValueError``.
+    """
+    if spec == 'ideal':
+        return Model()
+    from gear_ros.loop.presets import preset
+    return ChainModel(*preset(spec), spec=spec)
 
 
-def worker_safety(min_margin):
-    """Return this process's :class:`Safety` at ``min_margin`` (its cache kept)."""
-    s = _WORKER.setdefault('safety', Safety(min_margin))
-    s.min_margin = min_margin
-    return s
+def worker_model(spec='ideal'):
+    """Return this process's model for ``spec`` (a worker keeps one per spec)."""
+    models = _WORKER.setdefault('models', {})
+    if spec not in models:
+        models[spec] = model_for(spec)
+    return models[spec]
+
+
+def worker_table(path):
+    """Return this process's optimum table from ``path`` (None for ''; loaded once per file)."""
+    if not path:
+        return None
+    from gear_ros.loop.optimum_table import OptimumTable
+    tables = _WORKER.setdefault('tables', {})
+    if path not in tables:
+        tables[path] = OptimumTable.load(path)
+    return tables[path]
+
+
+def worker_safety(min_margin, spec='ideal'):
+    """Return this process's :class:`Safety` for the model ``spec`` at ``min_margin`` (cached)."""
+    tests = _WORKER.setdefault('safety', {})
+    if spec not in tests:
+        tests[spec] = Safety(min_margin, getattr(worker_model(spec), 'chains', None))
+    tests[spec].min_margin = min_margin
+    return tests[spec]
 
 
 def field_names():

@@ -28,8 +28,12 @@ Parameters: every ``TunerParams`` field (``active``, ``method``, ``apply``, box,
 margin, ES gains: all can change at run time, e.g. ``ros2 param set /gear_tuner method es``),
 the plant's model fields (the model method's plant, read from the same params file; the
 operating point: see Inputs) and the controller's tuned fields (the
-starting setting). The work per tick is bounded (the samples since the last tick and a few
-stability checks); services and subscriptions never wait for a search.
+starting setting); read-only: ``model`` (``ideal`` or the plant's chain preset, ``lab``,
+``degraded``: the searches then use the chain model and the chain-aware safety test) and
+``optimum_table`` (a table file, :mod:`gear_ros.loop.optimum_table`, that must fit the
+plant, box, margin and model; the searches start from it). The work per tick is bounded
+(the samples since the last tick and a few stability checks); services and subscriptions
+never wait for a search.
 """
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -88,12 +92,24 @@ class TunerNode(Node):
                 description='The operating profile the plant plays (the same preset or file '
                             'as the profile parameter of the plant; empty: none)',
                 read_only=True)).value
+        model = self.declare_parameter(
+            'model', 'ideal', ParameterDescriptor(
+                description='The model of the model and bo methods: ideal, or the chain '
+                            'preset the plant runs (lab, degraded: the chain model and the '
+                            'chain-aware safety test)', read_only=True)).value
+        table = self.declare_parameter(
+            'optimum_table', '', ParameterDescriptor(
+                description='An optimum table file (gear-ros tune --build-table) for the '
+                            'model and bo methods to start from (empty: none)',
+                read_only=True)).value
         snap = self._gate.snapshot
         self.plant = self._gate_plant = snap['plant']
         profile = load_profile(profile_name, self.plant) if profile_name else None
         self._player = None if profile is None else ProfilePlayer(profile, self.plant)
         self._known = self._player is not None     # else the diagnostics until an event
-        self.tuner = Tuner(snap['tuner'], snap['ctrl'])
+        self.tuner = Tuner(snap['tuner'], snap['ctrl'], model=model, table=table or None)
+        if self.tuner.table is not None and not self.tuner.table.fits_plant(self.plant):
+            raise ValueError(f'optimum table {table} was built for another plant')
         self.host = TunerHost(self.tuner, _WorkerPool())
         self._fed_plant = self.plant           # the operating point of the newest sample
         self._samples = []

@@ -174,6 +174,33 @@ def test_bringup_chains_option_gives_the_plant_its_chain_parameters(tmp_path):
         bringup.chain_parameters(parser.parse_args(['--chains', 'nope']))
 
 
+def test_bringup_tuner_options_give_the_tuner_node_its_parameters(tmp_path):
+    import argparse
+    from gear_ros.cli import bringup, UsageError
+    from gear_ros.core.params import ControllerParams, PlantParams
+    from gear_ros.loop.optimum_table import OptimumTable, table_key
+    from gear_ros.loop.tuner import TunerParams
+    parser = argparse.ArgumentParser()
+    bringup.add_arguments(parser)
+    assert bringup.tuner_node_parameters(parser.parse_args([])) is None
+    got = bringup.tuner_node_parameters(parser.parse_args(
+        ['--tuner', 'bo', '--chains', 'lab', '--profile', 'run_up']))
+    assert got == {'method': 'bo', 'profile': 'run_up', 'model': 'lab'}
+    table = tmp_path / 't.json'
+    lo, hi = TunerParams().box()
+    OptimumTable(table_key(PlantParams(), ControllerParams(), TunerParams(), 'ideal'),
+                 [(0.0, 0.215, 0.2, 0.2)], [[(lo, 0.1)]]).save(table)
+    got = bringup.tuner_node_parameters(parser.parse_args(
+        ['--tuner', 'model', '--tuner-table', str(table)]))
+    assert got == {'method': 'model', 'optimum_table': str(table.resolve())}
+    with pytest.raises(UsageError, match='--tuner-table needs --tuner'):
+        bringup.tuner_node_parameters(parser.parse_args(['--tuner-table', str(table)]))
+    table.write_text('[]')
+    with pytest.raises(UsageError, match='--tuner-table: optimum table'):
+        bringup.tuner_node_parameters(parser.parse_args(
+            ['--tuner', 'model', '--tuner-table', str(table)]))
+
+
 def test_a_verb_run_from_another_gets_every_default():
     from gear_ros.cli import analyze, claims, figures
     from gear_ros.cli._common import verb_args

@@ -197,8 +197,8 @@ def expected_transient(tuner, settle, tol, cap):
     """Return the periods the rule discards for TRANSIENT: fixed, then the geometric tail."""
     q = math.exp(tuner.safety.abscissa(PLANT, tuner.ctrl) * PLANT.forcing_period)
     k = settle
-    while tol > 0 and k < cap and abs(TRANSIENT[k] - TRANSIENT[k - 1]) * q / (1 - q) > \
-            tol * TRANSIENT[k]:
+    while tol > 0 and k < cap and (k < 2 or np.ptp(TRANSIENT[k - 2:k + 1]) * q / (1 - q) >
+                                   tol * TRANSIENT[k]):
         k += 1
     return k
 
@@ -217,6 +217,19 @@ def test_windows_wait_until_the_transient_of_a_change_is_over(tol, cap):
     assert tuner.stats['transient_periods'] == discarded
     first = tuner.history[0]['cost']
     assert first == pytest.approx(max(TRANSIENT[discarded:discarded + 2]), rel=1e-4)
+
+
+def test_two_equal_periods_inside_a_beating_transient_do_not_end_it():
+    """A transient that beats with the forcing: 0.131, 0.131 in a row, then 0.150 again."""
+    params = TunerParams(apply='log', settle_periods=2, window_periods=2)
+    tuner = FixedTarget(params, ControllerParams())
+    tuner.target = setting_of(tuner.ctrl)
+    tuner.set_ctrl(tuner.ctrl)
+    beating = [0.196, 0.157, 0.109, 0.170, 0.131, 0.131, 0.150, 0.129, 0.137, 0.1402, 0.1401,
+               0.1400, 0.1400, 0.1400]
+    blocks(tuner, beating + [0.14] * 4)
+    assert tuner.stats['transient_periods'] >= 9        # not 5 (the two equal periods)
+    assert tuner.history[0]['cost'] == pytest.approx(0.1402, rel=1e-3)
 
 
 def test_a_setting_near_the_stability_boundary_waits_longer():
@@ -310,3 +323,22 @@ def test_the_chain_model_brings_the_chain_aware_safety_test():
     assert abs(plain - chain) > 0.05           # the chains move the rightmost root
     with pytest.raises(ValueError, match='unknown chain preset'):
         Tuner(TunerParams(), ControllerParams(), model='rig9')
+
+
+def test_with_a_schedule_the_model_plans_along_ramps_but_not_into_a_step():
+    from gear_ros.loop.profiles import parse_profile
+    profile = parse_profile({'segments': [
+        {'duration': 100.0, 'sigma': 0.1}, {'duration': 50.0},
+        {'duration': 50.0, 'f': 0.3, 'shape': 'step'}]}, 'p', PLANT)
+    assert profile.plant_ahead(PLANT, 10.0, 30.0).sigma == pytest.approx(0.03)
+    assert profile.plant_ahead(PLANT, 90.0, 120.0).sigma == pytest.approx(0.1)  # ramp ended
+    before = profile.plant_ahead(PLANT, 120.0, 170.0)
+    assert before.f == PLANT.f and before.sigma == pytest.approx(0.1)          # not the step
+    assert profile.plant_ahead(PLANT, 160.0, 170.0).f == 0.3                   # after it
+    params = TunerParams(settle_periods=0, window_periods=1, model_retune=0.0, apply='log')
+    tuner = Tuner(params, ControllerParams())
+    tuner.schedule = lambda now, then: profile.plant_ahead(PLANT, now, then)
+    tuner._ops = [(10.0, (0.01, PLANT.f0, PLANT.f, PLANT.kf))]
+    got = tuner._expected_plant(replace(PLANT, sigma=0.01))
+    ahead = 0.5 * replace(PLANT, sigma=0.01).forcing_period
+    assert got.sigma == pytest.approx(0.1 * (10.0 + ahead) / 100.0, rel=1e-12)

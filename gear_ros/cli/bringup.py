@@ -42,7 +42,10 @@ def add_arguments(parser):
                         help='operating profile the plant plays (run_up, load_step or a YAML '
                              'file; the tuner plays it too)')
     parser.add_argument('--tuner', choices=('es', 'model', 'bo'),
-                        help='also run the tuner node with this method (apply live)')
+                        help='also run the tuner node with this method (apply live; with a '
+                             '--chains preset its searches use that chain model)')
+    parser.add_argument('--tuner-table', metavar='FILE.json',
+                        help='optimum table for the tuner (gear-ros tune --build-table)')
     parser.add_argument('--record', metavar='FILE.mcap', help='also record the run to MCAP')
     parser.add_argument('--rerun', metavar='FILE.rrd', help='also save a Rerun recording')
     parser.add_argument('--duration', type=float, metavar='S',
@@ -102,6 +105,7 @@ def check(args):
             raise UsageError(f'--profile {args.profile}: {exc}') from None
     loop_cpus(args)
     chain_parameters(args)
+    tuner_node_parameters(args)
     import os
     from gear_ros.rosenv import network_settings
     try:
@@ -109,6 +113,30 @@ def check(args):
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from None
     return path
+
+
+def tuner_node_parameters(args):
+    """Return the tuner node's parameters for ``--tuner``, ``--tuner-table``, ``--chains``."""
+    table = getattr(args, 'tuner_table', None)
+    if getattr(args, 'tuner', None) is None:
+        if table:
+            raise UsageError('--tuner-table needs --tuner')
+        return None
+    out = {'method': args.tuner}
+    if getattr(args, 'profile', None):
+        out['profile'] = str(args.profile)
+    from gear_ros.loop import presets
+    chains = getattr(args, 'chains', None)
+    if chains in presets.PRESETS and chains != 'ideal':
+        out['model'] = chains
+    if table:
+        from gear_ros.loop.optimum_table import OptimumTable
+        try:
+            OptimumTable.load(table)
+        except ValueError as exc:
+            raise UsageError(f'--tuner-table: {exc}') from None
+        out['optimum_table'] = str(Path(table).resolve())
+    return out
 
 
 def chain_parameters(args):
@@ -162,11 +190,10 @@ def run(args):
     from gear_ros.bringup import Bringup
     from gear_ros.nodes.runtime import StopSignals
     profile = {'profile': str(args.profile)} if getattr(args, 'profile', None) else {}
-    tuner = getattr(args, 'tuner', None)
     loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
                    rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args),
                    plant_params={**chain_parameters(args), **profile}, stop_with_parent=True,
-                   tuner_params=None if tuner is None else {'method': tuner, **profile})
+                   tuner_params=tuner_node_parameters(args))
     exited = None
     with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
         try:

@@ -116,6 +116,22 @@ class Profile:
         """Return ``base`` with the profile's values at ``t``."""
         return replace(base, **self.values_at(base, t))
 
+    def plant_ahead(self, base, now, then):
+        """
+        Return ``base`` with the values at ``then``, or just before the first step after ``now``.
+
+        What a tuner may plan for: ramps are followed ahead, a step (a load change) is not
+        anticipated (it comes as a surprise, as an unplanned one would).
+        """
+        t = then
+        start = 0.0
+        for seg in self.segments:
+            if seg.shape == 'step' and now < start < t:
+                t = start
+                break
+            start += seg.duration
+        return self.plant_at(base, t)
+
     def check(self, base=PlantParams()):
         """Return the problems of playing this profile on ``base`` (empty: it can be played)."""
         errors = []

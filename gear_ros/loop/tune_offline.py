@@ -39,6 +39,9 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile, chains=chains)
     tuner = Tuner(params, ctrl, model, table)
     start_plant = loop.plant.plant
+    if profile is not None:
+        # the tuner plans along the profile's ramps (the node plays the profile too)
+        tuner.schedule = lambda now, then: profile.plant_ahead(plant, now, then)
     if t_end is None:
         t_end = periods * start_plant.forcing_period
     n_total = int(round(t_end / plant.dt))

@@ -10,7 +10,10 @@ Cost. Samples are cut into forcing periods (the plant's forcing period at the st
 Per period: the half peak-to-peak of ``x`` (``cost='amplitude'``, the package's "amplitude")
 or the RMS of ``x`` about the period's mean (``cost='rms'``). A *window* is
 ``window_periods`` whole periods; its cost is that measure over the whole window. After each
-applied change ``settle_periods`` periods are discarded (the transient) before a window counts.
+applied change the transient is discarded before a window counts: ``settle_periods``
+periods, then every period while the transient left (estimated from the last change per
+period and the decay per period of the setting's rightmost root) exceeds ``settle_tol`` of
+the cost, at most ``settle_max_periods`` in all (:meth:`Tuner._transient`).
 
 Methods (``method``):
 
@@ -33,8 +36,11 @@ Methods (``method``):
   alone stays in its basin when the optimum jumps to another one along a run-up). A search
   that ran out of its ``model_evals`` budget goes on from its result at the next window.
   Settings that fail the safety test cost ``UNSAFE_COST``. It re-optimises when the operating
-  point moves by more than ``model_retune``; the applied setting moves toward the optimum
-  under the rate limits, window by window.
+  point moves by more than ``model_retune``, for the point expected mid-way through the next
+  window when the point drifts along a ramp (``model_lookahead``); the applied setting moves
+  toward the optimum under the rate limits, window by window. With an optimum table
+  (:mod:`gear_ros.loop.optimum_table`) covering the point, its optima interpolated to the
+  point replace the grid and the local searches are short (``table_evals``).
 * ``bo``: the same model and candidates, minimised by Bayesian optimisation (the
   ``bayesian-optimization`` package: a Gaussian process on the log cost, expected
   improvement, seeded per search: deterministic) instead of grid + Nelder-Mead.
@@ -47,7 +53,8 @@ stops there, and :meth:`Tuner.complete` takes the :class:`SearchResult` and deci
 Safety (both methods, every setting before it is applied):
 
 * the feedback-shifted equilibrium must be stable with margin: its rightmost characteristic
-  root (``core.stability.equilibrium_stability``, exact for the linearised DDE) must have
+  root (``core.stability.equilibrium_stability``, exact for the linearised DDE; with the
+  chain model, the augmented system's of ``loop.chain_stability``) must have
   ``Re lambda <= -min_margin``; a rate-limited step that fails is halved up to
   ``HALVINGS`` times, else the setting is held (counted ``unsafe_rejected``);
 * rate limits: each parameter moves at most ``rate_<name>`` per forcing period since the
@@ -82,6 +89,7 @@ DISTINCT = 0.1              # box fraction (max norm) between distinct starts / 
 BO_INIT, BO_ITER = 8, 24    # bo: random probes and GP-guided probes per optimisation
 BO_ACQ = (1000, 2)          # bo: random points and L-BFGS-B restarts per acquisition
 BO_CAP = 10.0               # bo: costs above this (unsafe, diverged) score as this
+TRANSIENT_SPAN = 3          # periods whose spread estimates the change of a transient
 DRIFT_AGREE = 0.25          # model lookahead: relative agreement of two drifts (a ramp)
 TABLE_STARTS = 2            # model with a table: local searches from its best candidates
 BO_TABLE_ITER = 8           # bo with a table: GP-guided probes per optimisation
@@ -322,6 +330,7 @@ class Tuner:
                 raise ValueError(f'optimum table {table.path or ""} does not fit: '
                                  + '; '.join(problems))
         self.table = table
+        self.schedule = None                   # (now, then) -> PlantParams at then, or None
         self._ops = []                         # model: (t, operating point) per window
         self.safety = Safety(params.min_margin, getattr(self.model, 'chains', None))
         self.lo, self.hi = params.box()
@@ -336,7 +345,7 @@ class Tuner:
         self._period_len = None
         self._periods = []                     # (hi, lo, sum, sumsq, n) per period
         self._settle = 0
-        self._settling = None                  # (periods discarded, last period's cost)
+        self._settling = None                  # (periods discarded, recent period costs)
         self._settled = params.settle_periods  # periods the last transient took
         self._last_apply_period = 0
         self._good = None                      # (cost, ctrl) of the last good window
@@ -450,26 +459,30 @@ class Tuner:
         with ``settle_tol`` > 0, a period does while the transient left is estimated above
         ``settle_tol`` of its cost, up to ``settle_max_periods`` periods in all: the
         transient decays by ``q = exp(a T)`` per forcing period ``T``, ``a`` the rightmost
-        root's real part of the setting in force (the safety test's), so what is left after
-        a period that changed the cost by ``d`` is about ``d q / (1 - q)`` (the geometric
-        tail). A setting near the stability boundary (``a`` near ``-min_margin``) decays
-        slowly, and a small change per period then still leaves much of the transient.
+        root's real part of the setting in force (the safety test's), so what is left is
+        about ``d q / (1 - q)`` (the geometric tail), ``d`` the spread of the costs of the
+        last ``TRANSIENT_SPAN`` periods (a transient that beats with the forcing can give two
+        equal periods in a row; three catch it). A setting near the stability boundary
+        (``a`` near ``-min_margin``) decays slowly: a small change per period then still
+        leaves much of the transient.
         """
         p = self.params
         if self._settle > 0:
             self._settle -= 1
-            n, _ = self._settling or (0, math.nan)
-            self._settling = (n + 1, cost)
+            n, recent = self._settling or (0, ())
+            self._settling = (n + 1, (recent + (cost,))[-TRANSIENT_SPAN:])
             return True
         if self._settling is None:
             return False
-        n, before = self._settling
+        n, recent = self._settling
+        recent = (recent + (cost,))[-TRANSIENT_SPAN:]
         a = self.safety.abscissa(plant, self.ctrl)
         q = math.exp(a * plant.forcing_period) if math.isfinite(a) and a < 0.0 else 1.0
-        left = abs(cost - before) * q / (1.0 - q) if q < 1.0 else math.inf
+        left = (max(recent) - min(recent)) * q / (1.0 - q) if q < 1.0 and len(
+            recent) == TRANSIENT_SPAN else math.inf
         if p.settle_tol > 0.0 and n < p.settle_max_periods and not left <= \
                 p.settle_tol * abs(cost):
-            self._settling = (n + 1, cost)
+            self._settling = (n + 1, recent)
             return True
         self._settled = n
         self._settling = None
@@ -624,15 +637,24 @@ class Tuner:
         """
         Return ``plant`` at the operating point expected mid-way through the next window.
 
-        With ``model_lookahead``, when the drift of the operating point over the last two
-        windows agrees (each component within ``DRIFT_AGREE`` of the other: a ramp, not a
-        step), it is extrapolated over ``s + window_periods / 2`` forcing periods, ``s`` the
-        periods the last transient took (at least ``settle_periods``); otherwise (or when that
-        point is not a valid plant) ``plant`` itself.
+        With ``model_lookahead``: ``s + window_periods / 2`` forcing periods ahead, ``s`` the
+        periods the last transient took (at least ``settle_periods``). With a
+        :attr:`schedule` (``schedule(now, then)``: the operating profile the plant plays,
+        :meth:`~gear_ros.loop.profiles.Profile.plant_ahead`, which stops before a step), its
+        plant at that time; else, when the drift of the operating point over the last two windows
+        agrees (each component within ``DRIFT_AGREE`` of the other: a ramp, not a step), the
+        drift extrapolated; otherwise (or when that point is not a valid plant) ``plant``.
         """
         from gear_ros.core.params import validate_plant
         p = self.params
-        if not p.model_lookahead or len(self._ops) < 3:
+        if not p.model_lookahead:
+            return plant
+        ahead = (max(p.settle_periods, self._settled) + 0.5 * p.window_periods) \
+            * plant.forcing_period
+        if self.schedule is not None:
+            planned = self.schedule(self._ops[-1][0], self._ops[-1][0] + ahead)
+            return planned if planned is not None and not validate_plant(planned) else plant
+        if len(self._ops) < 3:
             return plant
         (t0, a), (t1, b), (t2, c) = self._ops
         if t1 <= t0 or t2 <= t1:
@@ -642,8 +664,6 @@ class Tuner:
         if not np.any(d_new) or np.any(
                 np.abs(d_new - d_old) > DRIFT_AGREE * np.abs(d_new) + 1e-15):
             return plant
-        ahead = (max(p.settle_periods, self._settled) + 0.5 * p.window_periods) \
-            * plant.forcing_period
         expected = replace(plant, **dict(zip(('sigma', 'f0', 'f', 'kf'),
                                              (float(v) for v in np.array(c) + d_new * ahead))))
         return plant if validate_plant(expected) else expected

@@ -110,6 +110,9 @@ class TunerNode(Node):
         self.tuner = Tuner(snap['tuner'], snap['ctrl'], model=model, table=table or None)
         if self.tuner.table is not None and not self.tuner.table.fits_plant(self.plant):
             raise ValueError(f'optimum table {table} was built for another plant')
+        if self._player is not None:          # plan along the profile's ramps
+            self.tuner.schedule = lambda now, then: self._player.profile.plant_ahead(
+                self._player.base, now, then)
         self.host = TunerHost(self.tuner, _WorkerPool())
         self._fed_plant = self.plant           # the operating point of the newest sample
         self._samples = []

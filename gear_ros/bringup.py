@@ -87,12 +87,16 @@ class Bringup:
     process that starts them from its main thread, as ``gear-ros bringup`` does).
     ``tuner_params``: also start the tuner node (``gear_ros.nodes.tuner``, the same params
     file, these parameters; None: no tuner). It is stopped with the sinks, after the loop.
+    ``units`` / ``face_width_mm``: the Rerun bridge's ``--units`` / ``--face-width-mm MM``
+    (physical series, :meth:`gear_ros.core.units.GearUnits.from_options`; a bad face width
+    raises ValueError here, before anything starts). :meth:`commands` gives the argv of every
+    process :meth:`start` starts.
     """
 
     def __init__(self, scenario='baseline', mode='realtime', rate_hz=None, record=None,
                  rerun=None, params=None, plant_params=None, controller_params=None,
                  domain_id=None, log_dir=None, controller=True, loop_cpus='auto',
-                 stop_with_parent=False, tuner_params=None):
+                 stop_with_parent=False, tuner_params=None, units=False, face_width_mm=None):
         if mode not in PLANT_MODES:
             raise ValueError(f'mode must be one of {", ".join(PLANT_MODES)}, got {mode!r}')
         if loop_cpus == 'auto':
@@ -104,6 +108,13 @@ class Bringup:
         self.mode = mode
         self.record = None if record is None else Path(record)
         self.rerun = None if rerun is None else Path(rerun)
+        from gear_ros.core.units import GearUnits
+        GearUnits.from_options(units, face_width_mm)           # ValueError for a bad one
+        self._rerun_units = []
+        if units or face_width_mm is not None:
+            self._rerun_units.append('--units')
+        if face_width_mm is not None:
+            self._rerun_units += ['--face-width-mm', repr(float(face_width_mm))]
         self._params = dict(params or {})
         self._plant_params = {'mode': mode, **(plant_params or {})}
         if rate_hz is not None:
@@ -135,24 +146,38 @@ class Bringup:
             self._domain_id = self._stack.enter_context(rosenv.private_domain())
         self.env = rosenv.ros_env(domain_id=self._domain_id)
         try:
-            if self.record is not None:
-                self.start_node(RECORDER, ['-o', str(self.record)])
-            if self.rerun is not None:
-                self.start_node(RERUN_BRIDGE, ['--save', str(self.rerun),
-                                               '--scenario', str(self.scenario_file)])
-            if self._want_controller:
-                self.start_controller()
-            if self._tuner_params is not None:
-                self.start_node(TUNER, params=self._tuner_params,
-                                params_file=self.scenario_file)
-            subscribers = len(self.processes)          # all of them subscribe to the state
-            self.start_node(PLANT, params={'wait_for_subscribers': subscribers, **self._params,
-                                           **self._plant_params},
-                            params_file=self.scenario_file)
+            for name, spec in self._plan():
+                self.start_node(name, **spec)
         except BaseException:
             self.stop()
             raise
         return self
+
+    def _plan(self):
+        """Return ``[(name, start_node keywords)]`` in start order (the plant last)."""
+        plan = []
+        if self.record is not None:
+            plan.append((RECORDER, {'args': ['-o', str(self.record)]}))
+        if self.rerun is not None:
+            plan.append((RERUN_BRIDGE, {'args': ['--save', str(self.rerun), '--scenario',
+                                                 str(self.scenario_file), *self._rerun_units]}))
+        if self._want_controller:
+            plan.append((CONTROLLER, {'params': {**self._params, **self._controller_params},
+                                      'params_file': self.scenario_file}))
+        if self._tuner_params is not None:
+            plan.append((TUNER, {'params': self._tuner_params,
+                                 'params_file': self.scenario_file}))
+        subscribers = len(plan)                      # all of them subscribe to the state
+        plan.append((PLANT, {'params': {'wait_for_subscribers': subscribers, **self._params,
+                                        **self._plant_params},
+                             'params_file': self.scenario_file}))
+        return plan
+
+    def commands(self):
+        """Return ``{name: argv}`` of the processes :meth:`start` starts, in start order."""
+        return {name: node_command(name, spec.get('args', ()), spec.get('params_file'),
+                                   spec.get('params'))
+                for name, spec in self._plan()}
 
     def start_controller(self, **params):
         """Start (or restart) the controller process, with extra ``params`` if given."""

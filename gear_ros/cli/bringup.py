@@ -12,13 +12,15 @@ sessions of their own: a signal to this process's group reaches this process onl
 stops them in order. A child that exits on its own takes the bring-up down: one line naming it
 and its exit code, the others stopped in order, exit code 1. If the bring-up itself is killed
 (SIGKILL), each child gets SIGTERM (``PR_SET_PDEATHSIG``) and finishes its files, in no
-particular order. ROS-free until :func:`run`.
+particular order. ``--units`` / ``--face-width-mm MM`` go to the Rerun bridge (physical series in
+the ``.rrd``). ROS-free until :func:`run`.
 """
 import math
 from pathlib import Path
 import sys
 
 from gear_ros.cli import UsageError
+from gear_ros.cli._common import add_units_arguments, units_from_args
 from gear_ros.core.params import PLANT_MODES
 
 NAME = 'bringup'
@@ -45,6 +47,7 @@ def add_arguments(parser):
                         help='also run the tuner node with this method (apply live)')
     parser.add_argument('--record', metavar='FILE.mcap', help='also record the run to MCAP')
     parser.add_argument('--rerun', metavar='FILE.rrd', help='also save a Rerun recording')
+    add_units_arguments(parser)            # handed to the Rerun bridge
     parser.add_argument('--duration', type=float, metavar='S',
                         help='stop after S wall seconds (default: run until Ctrl-C)')
     parser.add_argument('--log-dir', metavar='DIR',
@@ -91,6 +94,9 @@ def check(args):
         raise UsageError(f'--duration {args.duration:g}: must be a positive number of seconds')
     _check_output(args.record, '.mcap', '--record')
     _check_output(args.rerun, '.rrd', '--rerun')
+    if units_from_args(args) is not None and not args.rerun:
+        raise UsageError('--units and --face-width-mm apply to the Rerun bridge: add --rerun '
+                         'FILE.rrd')
     if args.record and args.rerun and Path(args.record).resolve() == Path(args.rerun).resolve():
         raise UsageError('--record and --rerun must be different files')
     _check_log_dir(args.log_dir)
@@ -156,17 +162,24 @@ def describe_exit(code):
     return f'code {code}'
 
 
+def make_bringup(args, path):
+    """Return the :class:`gear_ros.bringup.Bringup` for checked ``args`` (not started)."""
+    from gear_ros.bringup import Bringup
+    profile = {'profile': str(args.profile)} if getattr(args, 'profile', None) else {}
+    tuner = getattr(args, 'tuner', None)
+    return Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
+                   rerun=args.rerun, units=getattr(args, 'units', False),
+                   face_width_mm=getattr(args, 'face_width_mm', None),
+                   log_dir=args.log_dir, loop_cpus=loop_cpus(args),
+                   plant_params={**chain_parameters(args), **profile}, stop_with_parent=True,
+                   tuner_params=None if tuner is None else {'method': tuner, **profile})
+
+
 def run(args):
     """Start the processes; wait for a stop signal, ``--duration`` or a process exiting."""
     path = check(args)
-    from gear_ros.bringup import Bringup
     from gear_ros.nodes.runtime import StopSignals
-    profile = {'profile': str(args.profile)} if getattr(args, 'profile', None) else {}
-    tuner = getattr(args, 'tuner', None)
-    loop = Bringup(path, mode=args.mode, rate_hz=args.rate, record=args.record,
-                   rerun=args.rerun, log_dir=args.log_dir, loop_cpus=loop_cpus(args),
-                   plant_params={**chain_parameters(args), **profile}, stop_with_parent=True,
-                   tuner_params=None if tuner is None else {'method': tuner, **profile})
+    loop = make_bringup(args, path)
     exited = None
     with StopSignals() as stop:       # until every child is stopped: nothing cuts stop() short
         try:

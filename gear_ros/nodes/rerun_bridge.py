@@ -145,45 +145,58 @@ def build_parser():
     return parser
 
 
-def main(args=None):
-    """Run the bridge until Ctrl-C or SIGTERM, then close the recording."""
-    argv = list(sys.argv if args is None else args)
+def parse_options(argv):
+    """
+    Return the bridge's options from ``argv`` (``sys.argv`` form, ROS arguments allowed).
+
+    Adds ``plane`` (the two names), ``plant``/``ctrl`` (from ``--scenario``, or None) and
+    ``units`` (a ``GearUnits`` or None) and resolves the default ``--save``; a bad value exits
+    with a one-line usage error (``SystemExit(2)``), nothing opened.
+    """
     parser = build_parser()
-    opts = parser.parse_args(remove_ros_args(argv)[1:])
-    save = opts.save
-    if not (save or opts.connect or opts.spawn):
-        save = DEFAULT_SAVE
-    if save:
-        if Path(save).suffix != '.rrd':
-            parser.error(f'--save {save}: the file name must end in .rrd')
+    opts = parser.parse_args(remove_ros_args(list(argv))[1:])
+    if not (opts.save or opts.connect or opts.spawn):
+        opts.save = DEFAULT_SAVE
+    if opts.save:
+        if Path(opts.save).suffix != '.rrd':
+            parser.error(f'--save {opts.save}: the file name must end in .rrd')
         try:
-            Path(save).parent.mkdir(parents=True, exist_ok=True)
+            Path(opts.save).parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            parser.error(f'--save {save}: cannot create its directory: {exc.strerror or exc}')
-    plane = tuple(p.strip() for p in opts.stability_plane.split(','))
-    if (len(plane) != 2 or plane[0] == plane[1]
-            or not set(plane) <= {'g1', 'g2', 'tau_d_T', 'tau_v_T'}):
+            parser.error(f'--save {opts.save}: cannot create its directory: '
+                         f'{exc.strerror or exc}')
+    opts.plane = tuple(p.strip() for p in opts.stability_plane.split(','))
+    if (len(opts.plane) != 2 or opts.plane[0] == opts.plane[1]
+            or not set(opts.plane) <= {'g1', 'g2', 'tau_d_T', 'tau_v_T'}):
         parser.error(f'--stability-plane {opts.stability_plane}: give two different names '
                      'from g1, g2, tau_d_T, tau_v_T, e.g. g1,tau_d_T')
-    plant = ctrl = None
+    opts.plant = opts.ctrl = None
     if opts.scenario:
         from gear_ros.core import load_scenario
         try:
-            plant, ctrl = load_scenario(opts.scenario)
+            opts.plant, opts.ctrl = load_scenario(opts.scenario)
         except (ValueError, OSError) as exc:
             parser.error(f'--scenario {opts.scenario}: {exc}')
     from gear_ros.core.units import GearUnits
     try:
-        units = GearUnits.from_options(opts.units, opts.face_width_mm)
+        opts.units = GearUnits.from_options(opts.units, opts.face_width_mm)
     except ValueError as exc:
         parser.error(str(exc))
+    return opts
+
+
+def main(args=None):
+    """Run the bridge until Ctrl-C or SIGTERM, then close the recording."""
+    argv = list(sys.argv if args is None else args)
+    opts = parse_options(argv)
+    units = opts.units
     try:
-        rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn,
+        rec = open_recording(save=opts.save, connect=opts.connect, spawn=opts.spawn,
                              footer=opts.footer, physical=units is not None)
     except ValueError as exc:
-        parser.error(str(exc))
-    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, units=units,
-                                                       stability_plane=plane,
+        build_parser().error(str(exc))
+    return runtime.run(lambda context: RerunBridgeNode(rec, opts.plant, opts.ctrl, units=units,
+                                                       stability_plane=opts.plane,
                                                        context=context), argv,
                        'rerun_bridge', on_exit=lambda node: close_recording(rec))
 

@@ -9,7 +9,12 @@ tests compare against. JointState values are element 0 of each array (NaN when e
 state's measured joint (``gear_mesh/measured``: position, velocity) and actuator joint
 (``gear_mesh/actuator``: effort) are read where the state names them, else NaN (an older plant).
 ``--units`` (or ``--face-width-mm``) adds every series in physical units (um, mm/s, N).
-Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes.
+Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes
+and at the controller's ``/diagnostics``, which place its setting on the stability chart as
+the live bridge does (:meth:`gear_ros.io.rerun_sink.RerunSink.set_operating_point`, after the
+samples logged before it; ``--stability-plane``): the chart is computed with the parameters
+the recording's ``/parameter_events`` set (plant and controller), the point labelled with the
+rightmost root and verdict the controller reported.
 """
 from dataclasses import dataclass, field
 import os
@@ -28,6 +33,7 @@ NAME = 'to-rerun'
 HELP = 'Convert a recorded MCAP run into a Rerun .rrd (time series, phase, response curve).'
 READERS = ('rerun', 'mcap_ros2')
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 _EMPTY_I = np.empty(0, np.int64)
 _EMPTY_F = np.empty(0, np.float64)
 
@@ -48,6 +54,8 @@ class Run:
     force_wall: np.ndarray = field(default_factory=lambda: _EMPTY_I)
     u_cmd: np.ndarray = field(default_factory=lambda: _EMPTY_F)
     changes: List[Tuple[int, str, dict]] = field(default_factory=list)   # (log ns, node, values)
+    # The controller's diagnostics: (log ns, stamp ns, {key: text}), see controller_status.
+    diagnostics: List[Tuple[int, int, dict]] = field(default_factory=list)
 
 
 def read_run(path, reader='rerun'):
@@ -68,6 +76,9 @@ def read_run(path, reader='rerun'):
                          + (', '.join(t.name for t in summary.topics) or 'none') + ')')
     wanted = [t for t in (topics.STATE, topics.FEEDBACK_FORCE, topics.PARAMETER_EVENTS)
               if summary.topic(t) is not None]
+    diag = summary.topic(topics.DIAGNOSTICS)
+    if diag is not None and diag.type == DIAGNOSTIC_ARRAY:     # another type: not ours, skipped
+        wanted.append(topics.DIAGNOSTICS)
     try:
         run = _read_rerun(path, wanted) if reader == 'rerun' else _read_mcap_ros2(path, wanted)
     except bag_io.BagError as exc:
@@ -166,12 +177,15 @@ def _read_rerun(path, wanted):
             for log_time, row in zip(log_ns, column.to_pylist()):
                 for event in row:
                     parts[topic].append((int(log_time),) + _event(event))
+        elif topic == topics.DIAGNOSTICS:
+            for log_time, row in zip(log_ns, column.to_pylist()):
+                parts[topic] += _diagnostics(log_time, row)
         else:
             if not name.startswith('sensor_msgs.msg.JointState:'):
                 raise ValueError(f'{topic} decodes as {name.split(":")[0]}, not JointState')
             parts[topic].append((log_ns,) + _joint_state_arrays(column))
     return _assemble(parts.get(topics.STATE, []), parts.get(topics.FEEDBACK_FORCE, []),
-                     parts.get(topics.PARAMETER_EVENTS, []))
+                     parts.get(topics.PARAMETER_EVENTS, []), parts.get(topics.DIAGNOSTICS, []))
 
 
 def _event(event):
@@ -179,8 +193,16 @@ def _event(event):
     return parameter_event_values(event)
 
 
-def _assemble(state_parts, force_parts, changes):
-    run = Run(changes=sorted(changes, key=lambda c: c[0]))
+def _diagnostics(log_ns, arrays):
+    """Return ``[(log ns, stamp ns, values)]`` of the controller statuses in ``arrays``."""
+    from gear_ros.io.rerun_sink import controller_status
+    found = (controller_status(a) for a in arrays)
+    return [(int(log_ns),) + f for f in found if f is not None]
+
+
+def _assemble(state_parts, force_parts, changes, diagnostics=()):
+    run = Run(changes=sorted(changes, key=lambda c: c[0]),
+              diagnostics=sorted(diagnostics, key=lambda d: d[0]))
     if state_parts:
         arrays = [np.concatenate(c) for c in zip(*state_parts)]
         order = np.argsort(arrays[0], kind='stable')
@@ -200,11 +222,14 @@ def _assemble(state_parts, force_parts, changes):
 
 def _read_mcap_ros2(path, wanted):
     from gear_ros.io.state_series import state_row
-    state, force, changes = [], [], []
+    state, force, changes, diagnostics = [], [], [], []
     for item in bag_io.iter_messages(path, topics=wanted):
         msg = item.message
         if item.topic == topics.PARAMETER_EVENTS:
             changes.append((item.log_time_ns,) + _event(msg))
+            continue
+        if item.topic == topics.DIAGNOSTICS:
+            diagnostics += _diagnostics(item.log_time_ns, [msg])
             continue
         row = (item.log_time_ns, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                *(float(seq[0]) if len(seq) else np.nan
@@ -222,27 +247,33 @@ def _read_mcap_ros2(path, wanted):
         cols = list(zip(*rows))
         return [(np.array(cols[0], np.int64), np.array(cols[1], np.int64),
                  *(np.array(c, np.float64) for c in cols[2:]))]
-    return _assemble(arrays(state), arrays(force), changes)
+    return _assemble(arrays(state), arrays(force), changes, diagnostics)
 
 
 # --- writing ----------------------------------------------------------------------------------
 
 def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_interval_s=None,
-              units=None):
+              units=None, stability_plane=('g1', 'tau_d_T')):
     """
     Log ``run`` into the ``.rrd`` file ``output``; return the :class:`RerunSink` (counts).
 
-    ``units``: a ``GearUnits`` to log the physical series too.
+    ``units``: a ``GearUnits`` to log the physical series too. Parameter changes and the
+    controller's diagnostics are applied in log-time order, each after the state samples
+    logged before it (as the live bridge receives them); ``stability_plane``: the chart's.
     """
     from gear_ros.io.rerun_sink import close_recording, open_recording, RerunSink
     rec = open_recording(save=output, recording_id=recording_id, physical=units is not None)
     try:
-        sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s, units=units)
-        cuts = [int(np.searchsorted(run.state_wall, log_ns, side='left'))
-                for log_ns, _, _ in run.changes]
+        sink = RerunSink(rec, plant, ctrl, phase_interval_s=phase_interval_s, units=units,
+                         stability_plane=stability_plane)
+        events = sorted([(log_ns, 0, node, values) for log_ns, node, values in run.changes]
+                        + [(log_ns, 1, stamp, values)
+                           for log_ns, stamp, values in run.diagnostics],
+                        key=lambda e: e[:2])
         start = 0
-        for cut, (_, node, values) in zip(cuts + [run.state_t.size],
-                                          run.changes + [(None, None, None)]):
+        for log_ns, kind, who, values in events + [(None, None, None, None)]:
+            cut = run.state_t.size if log_ns is None else int(
+                np.searchsorted(run.state_wall, log_ns, side='left'))
             if cut > start:
                 part = slice(start, cut)
                 loop = {} if run.xm.size != run.x.size else {
@@ -250,8 +281,10 @@ def write_rrd(run, output, plant=None, ctrl=None, recording_id=None, phase_inter
                 sink.log_samples(run.state_t[part], run.x[part], run.v[part], run.u[part],
                                  run.state_wall[part], **loop)
                 start = cut
-            if values:
-                sink.update_params(values, source=node)
+            if kind == 0 and values:
+                sink.update_params(values, source=who)
+            elif kind == 1:
+                sink.set_operating_point(values, who, wall_ns=log_ns)
         sink.log_forces(run.force_t, run.u_cmd, run.force_wall)
     finally:
         close_recording(rec)
@@ -270,6 +303,9 @@ def add_arguments(parser):
     parser.add_argument('--phase-interval', type=float, metavar='SECONDS',
                         help='sim time between phase-portrait updates (default: one forcing '
                         'period)')
+    parser.add_argument('--stability-plane', default='g1,tau_d_T', metavar='X,Y',
+                        help="plane of the stability chart the controller's setting is shown "
+                             'on: two of g1, g2, tau_d_T, tau_v_T (default g1,tau_d_T)')
     add_units_arguments(parser)
 
 
@@ -320,13 +356,19 @@ def run(args):
             plant, ctrl = load_scenario(args.scenario)
         except (ValueError, OSError) as exc:
             raise UsageError(f'--scenario {args.scenario}: {exc}') from None
+    from gear_ros.io.rerun_sink import parse_stability_plane
+    try:
+        plane = parse_stability_plane(args.stability_plane)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     units = units_from_args(args)
     created = _check_writable(out)
     try:
         data = read_run(src, args.reader)
         try:
             sink = write_rrd(data, out, plant, ctrl, recording_id=src.stem,
-                             phase_interval_s=args.phase_interval, units=units)
+                             phase_interval_s=args.phase_interval, units=units,
+                             stability_plane=plane)
         except (ValueError, OSError, RuntimeError) as exc:
             text = getattr(exc, 'strerror', None) or ' '.join(str(exc).split())[:200]
             raise UsageError(f'{out}: cannot write: {text}') from None
@@ -336,5 +378,6 @@ def run(args):
         raise
     span = (data.state_t[-1] - data.state_t[0]) * 1e-9
     print(f'{out}: {sink.samples} state samples over {span:.6g} s of sim time, '
-          f'{sink.forces} commanded forces, {len(data.changes)} parameter events')
+          f'{sink.forces} commanded forces, {len(data.changes)} parameter events, '
+          f'{sink.points} operating points on {sink.charts} stability chart(s)')
     return 0

@@ -26,7 +26,8 @@ Rerun view of a gear run: time series, phase portrait, amplitude-frequency curve
   default ``(g1, tau_d_T)``: one point per grid node, coloured by the number of roots right of
   the imaginary axis), ``stability/boundary`` (the refined boundary) and
   ``stability/operating_point`` (the controller's current setting, labelled with its rightmost
-  root), from the controller's diagnostics (:meth:`RerunSink.set_operating_point`). The chart
+  root), from the controller's diagnostics (:meth:`RerunSink.add_diagnostics`, live and from a
+  recording's ``/diagnostics``; :meth:`RerunSink.set_operating_point`). The chart
   is computed when the first diagnostics arrive and again only when a parameter off the plane
   changes (``core.stability.chart``, ``stability_grid`` points per axis: about 0.3-0.6 s for
   41 x 41 here); the point is logged at each diagnostics message.
@@ -66,6 +67,7 @@ STABILITY, CHART, BOUNDARY, OPERATING_POINT = ('stability', 'stability/chart',
                                                'stability/operating_point')
 CHART_RANGE = {'g1': (-1.0, 1.0), 'g2': (-1.0, 1.0), 'tau_d_T': (0.0, 1.0),
                'tau_v_T': (0.0, 1.0)}
+CONTROLLER_STATUS = 'gear_controller: feedback'      # the controller's diagnostics status
 _COUNT_COLORS = ((214, 234, 214), (250, 200, 190), (235, 120, 100), (200, 50, 40),
                  (140, 20, 20))
 
@@ -390,6 +392,19 @@ class RerunSink:
 
     # --- stability chart and operating point ----------------------------------------------
 
+    def add_diagnostics(self, array, wall_ns=None):
+        """
+        Place the controller's setting from a ``DiagnosticArray`` (see :func:`controller_status`).
+
+        What the live bridge calls per message: the samples buffered so far are logged first
+        (the point belongs after them). Returns whether a point was logged.
+        """
+        found = controller_status(array)
+        if found is None:
+            return False
+        self.flush()
+        return self.set_operating_point(found[1], found[0], wall_ns)
+
     def set_operating_point(self, values, t_ns, wall_ns=None):
         """
         Log the controller's setting on the stability chart (``values``: its diagnostics).
@@ -630,6 +645,41 @@ class RerunSink:
             self._force = ([], [], [])
             self.log_forces(t, u, wall)
         self._last_flush = self._clock()
+
+
+def parse_stability_plane(text):
+    """
+    Return the plane ``'X,Y'`` (``--stability-plane``) as a pair of names from CHART_RANGE.
+
+    Raises ValueError (one line) unless it names two different ones of g1, g2, tau_d_T,
+    tau_v_T.
+    """
+    plane = tuple(p.strip() for p in str(text).split(','))
+    if len(plane) != 2 or plane[0] == plane[1] or not set(plane) <= set(CHART_RANGE):
+        raise ValueError(f'--stability-plane {text}: give two different names from '
+                         f'{", ".join(CHART_RANGE)}, e.g. g1,tau_d_T')
+    return plane
+
+
+def controller_status(array):
+    """
+    Return ``(stamp_ns, {key: text})`` of the controller's status in a ``DiagnosticArray``.
+
+    ``array`` is a message object (rclpy, mcap_ros2) or a dict with the same fields (Rerun's
+    MCAP reflection). None when it holds no :data:`CONTROLLER_STATUS`. The stamp is the sim
+    time of the newest state the controller had; the values go to
+    :meth:`RerunSink.set_operating_point` (the live bridge and ``to-rerun`` alike).
+    """
+    def get(obj, key):
+        return obj[key] if isinstance(obj, dict) else getattr(obj, key)
+
+    for status in get(array, 'status'):
+        if str(get(status, 'name')) == CONTROLLER_STATUS:
+            stamp = get(get(array, 'header'), 'stamp')
+            ns = int(get(stamp, 'sec')) * NS + int(get(stamp, 'nanosec'))
+            return ns, {str(get(kv, 'key')): str(get(kv, 'value'))
+                        for kv in get(status, 'values')}
+    return None
 
 
 def _coerce(cls, name, value):

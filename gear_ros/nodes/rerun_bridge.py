@@ -34,7 +34,7 @@ import time
 
 from gear_ros import topics
 from gear_ros.io.rerun_sink import (close_recording, open_recording, parameter_event_values,
-                                    RerunSink)
+                                    parse_stability_plane, RerunSink)
 from gear_ros.nodes import conversions
 from gear_ros.nodes import runtime
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
@@ -44,7 +44,6 @@ from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_SAVE = 'out/gear.rrd'
-CONTROLLER_STATUS = 'gear_controller: feedback'
 # GEAR_QOS with a deep reader queue: the bridge only watches, and a short stall (a flush, the
 # GIL) must not cost samples (depth 10 lost ~9% of a lockstep run here).
 BRIDGE_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=2000,
@@ -97,11 +96,7 @@ class RerunBridgeNode(Node):
         self._sink.add_force(*force, time.time_ns())
 
     def _on_diagnostics(self, msg):
-        for status in msg.status:
-            if status.name == CONTROLLER_STATUS:
-                self._sink.flush()               # the point belongs after the samples before it
-                self._sink.set_operating_point({kv.key: kv.value for kv in status.values},
-                                               conversions.ns_of(msg.header.stamp))
+        self._sink.add_diagnostics(msg)
 
     def _on_parameters(self, msg):
         node, values = parameter_event_values(msg)
@@ -165,11 +160,10 @@ def parse_options(argv):
         except OSError as exc:
             parser.error(f'--save {opts.save}: cannot create its directory: '
                          f'{exc.strerror or exc}')
-    opts.plane = tuple(p.strip() for p in opts.stability_plane.split(','))
-    if (len(opts.plane) != 2 or opts.plane[0] == opts.plane[1]
-            or not set(opts.plane) <= {'g1', 'g2', 'tau_d_T', 'tau_v_T'}):
-        parser.error(f'--stability-plane {opts.stability_plane}: give two different names '
-                     'from g1, g2, tau_d_T, tau_v_T, e.g. g1,tau_d_T')
+    try:
+        opts.plane = parse_stability_plane(opts.stability_plane)
+    except ValueError as exc:
+        parser.error(str(exc))
     opts.plant = opts.ctrl = None
     if opts.scenario:
         from gear_ros.core import load_scenario

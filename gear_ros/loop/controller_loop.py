@@ -26,7 +26,13 @@ Partners (:mod:`gear_ros.loop.identity`): the loop follows one plant run. States
 run (a second plant, a replay) are ignored and reported; a plant whose ``dt`` differs from the
 controller's is refused (no force is sent, :attr:`ControllerLoop.refused` says why); a plant
 whose ``d1`` changes is followed (the delays are in natural periods, so they are converted
-again), unless the new delays break the controller's rules (then it is refused too).
+again), unless the new delays break the controller's rules (then it is refused too). The
+plant's static load ``f0`` (an operating profile's load steps and ramps) is followed into the
+stability model only (the control law does not use it): at once for a new partner or a change
+of at least ``F0_STEP``, otherwise once the plant has held its new value for
+``F0_SETTLE_STATES`` states (a ramp costs one stability request per ``F0_STEP``, not one per
+step). From then on the plant's ``f0`` wins over the one :meth:`ControllerLoop.set_params`
+brings (the node's ``f0`` parameter is the model until the plant reports its own).
 
 Parameter changes (:meth:`ControllerLoop.set_params`) apply to the next force computed; the
 first step they apply to is kept in :attr:`ControllerLoop.changes`.
@@ -48,6 +54,8 @@ from gear_ros.core.params import (lookahead_steps, MAX_LOOKAHEAD_STEPS, validate
 from gear_ros.loop.identity import new_run_id, PartnerGate
 
 RESYNC_STATES = 8         # consecutive out-of-window states that agree: follow them
+F0_STEP = 0.01            # a change of the plant's f0 this large is followed at once
+F0_SETTLE_STATES = 50     # a smaller one once the plant has held it for this many states
 BURST_GAP_S = 1.0         # one log line per burst of rejected states, bursts this far apart
 
 
@@ -81,6 +89,8 @@ class ControllerLoop:
         self.window = warm.capacity - 4     # steps of history held: the largest sane jump
         self._lock = threading.Lock()
         self._pending = None
+        self.followed_f0 = None             # the partner's f0 once it reported one
+        self._f0_seen, self._f0_held = math.nan, 0
         self._apply(plant, ctrl, timing)
         self._change_pending = False
         self.buf = None
@@ -111,7 +121,10 @@ class ControllerLoop:
         """Use new parameters from the next force computed (``dt``, history length fixed)."""
         with self._lock:
             old = self._pending or (self.plant, self.ctrl, self.timing)
-            self._pending = (plant or old[0], ctrl or old[1], timing or old[2])
+            plant = plant or old[0]
+            if self.followed_f0 is not None and plant.f0 != self.followed_f0:
+                plant = with_updates(plant, f0=self.followed_f0)     # the plant's own load
+            self._pending = (plant, ctrl or old[1], timing or old[2])
             pending = self._pending
         if self.stability is not None:                  # start it before the next state
             self.stability.request(pending[0], pending[1])
@@ -172,6 +185,7 @@ class ControllerLoop:
             return False
         if verdict == 'new':
             self.refused = None
+            self._f0_seen, self._f0_held = math.nan, 0
             if self.buf is not None:
                 self.buf = None                  # a new plant run: start over with it
         if identity is None:
@@ -189,7 +203,35 @@ class ControllerLoop:
                 self._log('error', reason)
         if self.refused:
             self.stats['refused_states'] += 1
+        else:
+            self._track_f0(identity.f0)
         return not self.refused
+
+    def _track_f0(self, f0):
+        """Follow the partner's load ``f0`` into the stability model (see the module doc)."""
+        if not math.isfinite(f0):
+            return                               # an older plant: it does not say
+        first = not math.isfinite(self._f0_seen)
+        self._f0_held = self._f0_held + 1 if f0 == self._f0_seen else 1
+        self._f0_seen = f0
+        model = self.plant.f0
+        if f0 == model and self.followed_f0 == f0:
+            return
+        if first or abs(f0 - model) >= F0_STEP or self._f0_held >= F0_SETTLE_STATES:
+            self._follow_f0(f0)
+
+    def _follow_f0(self, f0):
+        """Take the plant's ``f0`` now: the model only (no new force law, no ``changes``)."""
+        with self._lock:
+            self.followed_f0 = f0
+            pending = self._pending
+            if pending is not None:                  # judged when it applies (_apply)
+                self._pending = (with_updates(pending[0], f0=f0), pending[1], pending[2])
+        if f0 != self.plant.f0:
+            self._log('info', f'following the plant: f0 = {f0:g} (stability model)')
+            self.plant = with_updates(self.plant, f0=f0)
+        if self.stability is not None and pending is None:
+            self.stability.request(self.plant, self.ctrl)
 
     def _follow_d1(self, d1):
         """Take the plant's new ``d1`` (the delays are in its natural periods)."""

@@ -1,8 +1,10 @@
 """
 Who is talking: the identity each loop message carries, and the partner a loop listens to.
 
-Every state names its plant run, ``plant:<run id>;dt=<dt>;d1=<d1>``; every force names the
-plant run it answers and the controller that sent it, ``<plant run id>/<controller id>``. The
+Every state names its plant run, ``plant:<run id>;dt=<dt>;d1=<d1>;f0=<f0>`` (``f0``: the
+static load in force, which an operating profile changes; plants before it sent none); every
+force names the plant run it answers and the controller that sent it,
+``<plant run id>/<controller id>``. The
 plant node carries these in ``header.frame_id`` (:mod:`gear_ros.nodes.conversions`).
 
 :class:`PartnerGate` keeps the first sender it hears as the partner and turns away every other
@@ -27,15 +29,22 @@ def new_run_id():
 
 @dataclass(frozen=True)
 class PlantIdentity:
-    """The identity a plant's states carry: its run and what the controller must agree on."""
+    """
+    The identity a plant's states carry: its run and what the controller must agree on.
+
+    ``f0``: the plant's static load now (NaN: not reported), for the controller's stability
+    model.
+    """
 
     run_id: str
     dt: float
     d1: float
+    f0: float = math.nan
 
     def encode(self):
         """Return the ``frame_id`` text."""
-        return f'plant:{self.run_id};dt={self.dt!r};d1={self.d1!r}'
+        load = f';f0={self.f0!r}' if math.isfinite(self.f0) else ''
+        return f'plant:{self.run_id};dt={self.dt!r};d1={self.d1!r}{load}'
 
     @classmethod
     def parse(cls, text):
@@ -45,7 +54,8 @@ class PlantIdentity:
         try:
             run_id, *fields = text[len('plant:'):].split(';')
             values = dict(f.split('=', 1) for f in fields)
-            identity = cls(run_id, float(values['dt']), float(values['d1']))
+            identity = cls(run_id, float(values['dt']), float(values['d1']),
+                           float(values.get('f0', 'nan')))
         except (ValueError, KeyError):
             return None
         if not (run_id and math.isfinite(identity.dt) and math.isfinite(identity.d1)):

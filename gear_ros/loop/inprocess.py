@@ -34,11 +34,14 @@ class InProcessLoop:
     commands can be injected with :meth:`inject_force`). ``states`` collects every
     ``(k, x, v, u)`` the plant published; ``logs`` every ``(level, text)`` of either side.
     ``profile``: an operating profile the plant plays (:mod:`gear_ros.loop.profiles`).
+    ``stability``: the controller's :class:`gear_ros.loop.stability_monitor.StabilityMonitor`
+    (None: none, as before).
     """
 
     def __init__(self, plant, ctrl, timing=PlantTiming(), ctrl_timing=ControllerTiming(),
                  clock=None, state_latency=0.0, force_latency=0.0, plant_stalls=None,
-                 controller_stalls=(), controller=True, chains=None, profile=None):
+                 controller_stalls=(), controller=True, chains=None, profile=None,
+                 stability=None):
         self.clock = clock or FakeClock()
         self.t0 = self.clock.now()
         self.state_latency, self.force_latency = state_latency, force_latency
@@ -62,7 +65,8 @@ class InProcessLoop:
         if controller:
             self.controller = ControllerLoop(
                 plant, ctrl, ctrl_timing, self._on_send, self.clock,
-                log=lambda level, text: self.logs.append(('controller', level, text)))
+                log=lambda level, text: self.logs.append(('controller', level, text)),
+                stability=stability)
         if hasattr(self.clock, 'listeners'):
             self.clock.listeners.append(lambda old, new: self._drain(new))
 

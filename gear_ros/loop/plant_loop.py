@@ -43,9 +43,10 @@ bit). Chain parameters change from the next step (:meth:`PlantLoop.set_chains`);
 starts the chains again too.
 
 Partners (:mod:`gear_ros.loop.identity`): the states carry the plant's identity
-(:attr:`PlantLoop.identity`: a run id, ``dt`` and ``d1``); a force must answer this run and
-come from the one controller the loop follows: forces of another run or another controller are
-ignored, counted (``foreign_commands``) and reported once per burst.
+(:attr:`PlantLoop.identity`: a run id, ``dt``, ``d1`` and the load ``f0``, which a profile
+changes); a force must answer this run and come from the one controller the loop follows:
+forces of another run or another controller are ignored, counted (``foreign_commands``) and
+reported once per burst.
 
 The loop talks to the world only through the callbacks it is given (``publish``, ``poll``,
 ``subscribers``, ``log``) and its clock (:mod:`gear_ros.loop.clock`), so every behaviour can be
@@ -107,7 +108,7 @@ class PlantLoop:
         if self.player is not None:
             plant = self.player.plant_for_step(0)
         self.run_id = run_id or new_run_id()
-        self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
+        self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1, plant.f0)
         self.gate = PartnerGate(clock, log, 'controller')
         self._publish_cb, self._poll, self._subscribers, self._log = (publish, poll,
                                                                       subscribers, log)
@@ -236,7 +237,7 @@ class PlantLoop:
                 plant = self.player.plant_for_step(self.stepper.k) or plant
             if plant != self.plant:
                 self.plant = plant
-                self.identity = PlantIdentity(self.run_id, plant.dt, plant.d1)
+                self._update_identity()
                 if self.stepper.status == 'running':
                     self.stepper.set_params(plant=plant)
                 else:
@@ -250,8 +251,15 @@ class PlantLoop:
             plant = self.player.plant_for_step(self.stepper.k)
             if plant is not None and plant != self.plant:
                 self.plant = plant
+                self._update_identity()
                 self.stepper.set_params(plant=plant, keep_phase=True)
         return self.stepper.status == 'running'
+
+    def _update_identity(self):
+        """Make a new :attr:`identity` when ``dt``, ``d1`` or the load ``f0`` changed."""
+        p, i = self.plant, self.identity
+        if (p.dt, p.d1, p.f0) != (i.dt, i.d1, i.f0):
+            self.identity = PlantIdentity(self.run_id, p.dt, p.d1, p.f0)
 
     def restart(self):
         """Start again from the initial state at ``t = 0`` (forgets every command)."""
@@ -259,6 +267,7 @@ class PlantLoop:
         if self.player is not None:
             self.player.rebase(self.player.base)
             self.plant = self.player.plant_for_step(0)
+            self._update_identity()
         self._new_stepper(self.plant)
         self.commands.reset(now)
         self.max_abs_x = abs(self.stepper.x)

@@ -14,7 +14,10 @@ setting, the lookahead, the newest state and last command steps, the plant run f
 
 Stability (:mod:`gear_ros.loop.stability_monitor`): the plant's ``d2``, ``eta`` and ``f0`` are
 parameters here too (the model the equilibrium is judged with; the scenario files set them for
-both nodes). The diagnostics carry the current setting's rightmost root
+both nodes); ``d1`` and the load ``f0`` follow the plant's states once they report them (an
+operating profile's load steps and ramps; :class:`gear_ros.loop.ControllerLoop`), and the
+diagnostics say which model was used (``d1``, ``f0``). The diagnostics carry the current
+setting's rightmost root
 (``rightmost_root_real``, ``rightmost_root_imag``), ``n_unstable_roots`` and the margins
 (``margin_<name>``, ``boundary_<name>_below|above``, for ``g1``, ``g2``, ``tau_d_T``,
 ``tau_v_T``), computed by a low-priority worker process and cached per setting (``pending``
@@ -23,6 +26,7 @@ in the parameter callback (the roots only, a few ms): an unstable one is logged 
 naming the rightmost root, or, with ``refuse_unstable`` true, refused with that one-line
 reason, changing nothing.
 """
+from dataclasses import replace
 import sys
 import time
 
@@ -84,23 +88,31 @@ class ControllerNode(Node):
             f'tau_v = {loop.tau_v:.6g} (time units), lookahead {loop.n} steps', once=True)
         self._judge(snapshot)
 
+    def _model(self, plant):
+        """Return ``plant`` with the load the plant reported (what the loop judges with)."""
+        loop = getattr(self, 'loop', None)
+        f0 = None if loop is None else loop.followed_f0
+        return plant if f0 is None or f0 == plant.f0 else replace(plant, f0=f0)
+
     def _validate(self, snapshot):
         errors = _validate(snapshot)
         if errors or self._gate is None or not snapshot['guard'].refuse_unstable:
             return errors                                 # at startup: warn only
         old = self._gate.snapshot
-        if setting_key(snapshot['plant'], snapshot['ctrl']) == setting_key(old['plant'],
-                                                                           old['ctrl']):
+        plant = self._model(snapshot['plant'])
+        if setting_key(plant, snapshot['ctrl']) == setting_key(self._model(old['plant']),
+                                                               old['ctrl']):
             return []                                     # the setting itself is unchanged
-        verdict = self.stability.roots(snapshot['plant'], snapshot['ctrl'])
+        verdict = self.stability.roots(plant, snapshot['ctrl'])
         if verdict.stable:
             return []
         return [f'refused (refuse_unstable is true): {verdict.describe()}']
 
     def _judge(self, snapshot):
         """Warn when the setting's equilibrium is unstable (roots cached per setting)."""
-        self._judged = setting_key(snapshot['plant'], snapshot['ctrl'])
-        verdict = self.stability.roots(snapshot['plant'], snapshot['ctrl'])
+        plant = self._model(snapshot['plant'])
+        self._judged = setting_key(plant, snapshot['ctrl'])
+        verdict = self.stability.roots(plant, snapshot['ctrl'])
         if not verdict.stable:
             c = snapshot['ctrl']
             self.get_logger().warning(
@@ -133,7 +145,7 @@ class ControllerNode(Node):
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{n} = {merged[n]}' for n in names if n in merged) + ' (from the next force)')
         self.loop.set_params(snapshot['plant'], snapshot['ctrl'], snapshot['loop'])
-        if setting_key(snapshot['plant'], snapshot['ctrl']) != self._judged:
+        if setting_key(self._model(snapshot['plant']), snapshot['ctrl']) != self._judged:
             self._judge(snapshot)
 
     def _on_state(self, msg):
@@ -163,7 +175,8 @@ class ControllerNode(Node):
                   'newest_state_step': loop.k_newest, 'last_command_step': loop.last_cmd,
                   'last_change_step': loop.changes[-1][0] if loop.changes else -1}
         values.update(values_partner)
-        values.update({'tau_d_T': loop.ctrl.tau_d_T, 'tau_v_T': loop.ctrl.tau_v_T})
+        values.update({'tau_d_T': loop.ctrl.tau_d_T, 'tau_v_T': loop.ctrl.tau_v_T,
+                       'd1': loop.plant.d1, 'f0': loop.plant.f0})      # the model judged with
         stability = loop.stability_report()
         values.update(stability)
         if stability.get('stability') == 'UNSTABLE' and level == conversions.OK:

@@ -1,5 +1,5 @@
 """RerunSink's stability chart and operating point, read back with Rerun's reader (no ROS)."""
-from gear_ros.core import ControllerParams, load_scenario, PlantParams
+from gear_ros.core import ControllerParams, load_scenario, PlantParams, with_updates
 from gear_ros.core import stability as st
 from gear_ros.io.rerun_sink import close_recording, open_recording, RerunSink
 from gear_ros.loop.stability_monitor import InlineExecutor, StabilityMonitor
@@ -58,3 +58,29 @@ def test_chart_once_per_off_plane_setting_and_the_point_each_time(tmp_path):
 def test_bad_plane_is_refused():
     with pytest.raises(ValueError, match='stability_plane'):
         RerunSink(None, PlantParams(), stability_plane=('g1', 'g1'))
+
+
+def test_the_chart_follows_the_model_the_controller_judged_with(tmp_path):
+    # The controller follows the plant's load (f0) and says so in its diagnostics ('d1',
+    # 'f0'): the chart is drawn for that model, not the sink's; an invalid one is ignored.
+    path = tmp_path / 'model.rrd'
+    rec = open_recording(save=path, recording_id='model')
+    plant, opt = load_scenario('optimal')
+    sink = RerunSink(rec, plant, opt, stability_grid=21)
+    loaded = with_updates(plant, f0=0.6, d1=0.5)
+    steps = [({}, plant), ({'d1': '0.5', 'f0': '0.6'}, loaded), ({'f0': 'nan'}, plant),
+             ({'d1': '0.463', 'f0': '0.215'}, plant), ({'f0': '99'}, plant)]
+    for i, (model, _) in enumerate(steps):
+        assert sink.set_operating_point({**diagnostics(plant, opt), **model}, i * NS)
+    close_recording(rec)
+    sim, _, charts = read_entity(path, '/stability/chart', 'Points2D:colors')
+    np.testing.assert_array_equal(sim, [0, NS, 2 * NS])      # the same setting, models change
+    xs, ys = np.linspace(-1.0, 1.0, 21), np.linspace(0.0, 1.0, 21)
+    green = np.uint32((214 << 24) | (234 << 16) | (214 << 8) | 255)
+    wants = [st.chart(p, opt, 'g1', xs, 'tau_d_T', ys).n_unstable.ravel() == 0
+             for p in (plant, loaded)]
+    assert (wants[0] != wants[1]).sum() > 5                  # the model matters here
+    for colors, want in zip(charts, wants + wants[:1]):
+        np.testing.assert_array_equal(np.array(colors, dtype=np.uint32) == green, want)
+    _, _, texts = read_entity(path, '/events', 'TextLog:text')
+    assert any('d1=0.5' in t and 'f0=0.6' in t for (t,) in texts)

@@ -411,8 +411,10 @@ class RerunSink:
 
         ``values`` maps the diagnostics keys to their text (``g1``, ``g2``, ``tau_d_T``,
         ``tau_v_T``, ``enabled``, ``stability``, ``rightmost_root_real``/``_imag``,
-        ``n_unstable_roots``). Returns False (nothing logged) when the setting is missing or
-        not finite. The chart is (re)computed first if a parameter off the plane changed.
+        ``n_unstable_roots``; ``d1``, ``f0``: the plant model the controller judged with,
+        which follows the plant's load, used for the chart when valid, else this sink's).
+        Returns False (nothing logged) when the setting is missing or not finite. The chart is
+        (re)computed first if a parameter off the plane or the model changed.
         """
         try:
             setting = {k: float(values[k]) for k in CHART_RANGE}
@@ -429,9 +431,10 @@ class RerunSink:
         rec.set_time(WALL_TIME, timestamp=np.datetime64(wall_ns, 'ns'))
         xn, yn = self.stability_plane
         off = tuple(sorted((k, v) for k, v in setting.items() if k not in (xn, yn)))
-        key = (off, self.plant.d1, self.plant.d2, self.plant.eta, self.plant.f0)
+        plant = self._judged_plant(values)
+        key = (off, plant.d1, plant.d2, plant.eta, plant.f0)
         if key != self._chart_key:
-            self._log_chart(setting)
+            self._log_chart(setting, plant)
             self._chart_key = key
         try:
             root = complex(float(values['rightmost_root_real']),
@@ -448,7 +451,18 @@ class RerunSink:
         self.points += 1
         return True
 
-    def _log_chart(self, setting):
+    def _judged_plant(self, values):
+        """Return this sink's plant with the controller's ``d1`` and ``f0`` where valid."""
+        try:
+            model = {k: float(values[k]) for k in ('d1', 'f0') if k in values}
+        except (TypeError, ValueError):
+            return self.plant
+        if not model or model == {k: getattr(self.plant, k) for k in model}:
+            return self.plant
+        plant = with_updates(self.plant, **model)
+        return self.plant if validate_plant(plant) else plant
+
+    def _log_chart(self, setting, plant):
         from gear_ros.core import stability as st
         xn, yn = self.stability_plane
         ranges = {}
@@ -460,7 +474,7 @@ class RerunSink:
         ys = np.linspace(*ranges[yn], self.stability_grid)
         rec = self._rec
         try:
-            ch = st.chart(self.plant, ctrl, xn, xs, yn, ys)
+            ch = st.chart(plant, ctrl, xn, xs, yn, ys)
         except ValueError as exc:
             rec.log(CHART, rr.Clear(recursive=False))
             rec.log(EVENTS, rr.TextLog(f'stability chart: {exc}', level='WARN'))
@@ -479,7 +493,8 @@ class RerunSink:
                                           radii=rr.components.Radius.ui_points(1.5)))
         else:
             rec.log(BOUNDARY, rr.Clear(recursive=False))
-        fixed = ', '.join(f'{k}={v:g}' for k, v in setting.items() if k not in (xn, yn))
+        fixed = ', '.join([f'{k}={v:g}' for k, v in setting.items() if k not in (xn, yn)]
+                          + [f'{k}={getattr(plant, k):g}' for k in ('d1', 'd2', 'eta', 'f0')])
         rec.log(EVENTS, rr.TextLog(
             f'stability chart over {xn}, {yn} ({fixed}): {100 * np.mean(ch.stable):.1f} % of '
             f'{ch.n_unstable.size} points stable (green: 0 roots right of the axis, red: 2, '

@@ -163,3 +163,37 @@ def test_bad_stability_plane_is_one_line_and_writes_nothing(recording, tmp_path,
         f'gear-ros to-rerun: error: --stability-plane {plane}: give two different names from '
         'g1, g2, tau_d_T, tau_v_T, e.g. g1,tau_d_T']
     assert not out.exists()
+
+
+@pytest.mark.parametrize('reader', to_rerun.READERS)
+def test_a_diagnostics_topic_with_a_foreign_schema_is_one_line(tmp_path, capsys, reader):
+    from mcap.writer import Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+    path, out = tmp_path / 'odd.mcap', tmp_path / 'odd.rrd'
+    with open(path, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2', library='test')
+        channels = {}
+        for topic, kind, text in ((topics.STATE, to_rerun.JOINT_STATE,
+                                   bag_io.msgdef_text(to_rerun.JOINT_STATE)),
+                                  (topics.DIAGNOSTICS, to_rerun.DIAGNOSTIC_ARRAY,
+                                   'float64 data\n')):       # the name says one type, not its text
+            schema = w.register_schema(name=kind, encoding='ros2msg', data=text.encode())
+            channels[topic] = (w.register_channel(topic, 'cdr', schema),
+                               serialize_dynamic(kind, text)[kind])
+        for i in range(5):
+            for topic, msg in ((topics.STATE, {
+                    'header': {'stamp': {'sec': 0, 'nanosec': i * DT_NS}, 'frame_id': ''},
+                    'name': [topics.JOINT_NAME], 'position': [0.1], 'velocity': [0.0],
+                    'effort': [0.0]}), (topics.DIAGNOSTICS, {'data': 1.0})):
+                channel, encode = channels[topic]
+                w.add_message(channel, log_time=WALL0 + i, data=encode(msg),
+                              publish_time=WALL0 + i)
+        w.finish()
+    with pytest.raises(SystemExit) as exc:
+        cli_main(['to-rerun', str(path), '-o', str(out), '--reader', reader])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and 'a /diagnostics message does not hold the fields of ' \
+        'diagnostic_msgs/msg/DiagnosticArray' in lines[0], lines
+    assert not out.exists()

@@ -12,9 +12,10 @@ state's measured joint (``gear_mesh/measured``: position, velocity) and actuator
 Logging: one ``send_columns`` per entity and segment; segments are cut at parameter changes
 and at the controller's ``/diagnostics``, which place its setting on the stability chart as
 the live bridge does (:meth:`gear_ros.io.rerun_sink.RerunSink.set_operating_point`, after the
-samples logged before it; ``--stability-plane``): the chart is computed with the parameters
-the recording's ``/parameter_events`` set (plant and controller), the point labelled with the
-rightmost root and verdict the controller reported.
+samples logged before it; ``--stability-plane``): the chart is computed with the ``d1`` and
+``f0`` the controller judged with and the other parameters ``--scenario`` and the recording's
+``/parameter_events`` set, the point labelled with the rightmost root and verdict the
+controller reported.
 """
 from dataclasses import dataclass, field
 import os
@@ -188,15 +189,24 @@ def _read_rerun(path, wanted):
                      parts.get(topics.PARAMETER_EVENTS, []), parts.get(topics.DIAGNOSTICS, []))
 
 
+def _fields(topic, fn, *args):
+    """Return ``fn(*args)``; ValueError (one line) when a message lacks its type's fields."""
+    try:
+        return fn(*args)
+    except (KeyError, AttributeError, TypeError, IndexError) as exc:
+        raise ValueError(f'a {topic} message does not hold the fields of {topics.TYPES[topic]} '
+                         f'(its schema?): {type(exc).__name__} {exc}') from None
+
+
 def _event(event):
     from gear_ros.io.rerun_sink import parameter_event_values
-    return parameter_event_values(event)
+    return _fields(topics.PARAMETER_EVENTS, parameter_event_values, event)
 
 
 def _diagnostics(log_ns, arrays):
     """Return ``[(log ns, stamp ns, values)]`` of the controller statuses in ``arrays``."""
     from gear_ros.io.rerun_sink import controller_status
-    found = (controller_status(a) for a in arrays)
+    found = [_fields(topics.DIAGNOSTICS, controller_status, a) for a in arrays]
     return [(int(log_ns),) + f for f in found if f is not None]
 
 

@@ -145,8 +145,9 @@ def parse_options(argv):
     Return the bridge's options from ``argv`` (``sys.argv`` form, ROS arguments allowed).
 
     Adds ``plane`` (the two names), ``plant``/``ctrl`` (from ``--scenario``, or None) and
-    ``units`` (a ``GearUnits`` or None) and resolves the default ``--save``; a bad value exits
-    with a one-line usage error (``SystemExit(2)``), nothing opened.
+    ``units`` (a ``GearUnits`` or None), resolves the default ``--save`` and makes its
+    directory; a bad value ends in ``parser.error`` (usage and the reason, ``SystemExit(2)``)
+    with no recording opened.
     """
     parser = build_parser()
     opts = parser.parse_args(remove_ros_args(list(argv))[1:])

@@ -26,7 +26,8 @@ Rerun view of a gear run: time series, phase portrait, amplitude-frequency curve
   default ``(g1, tau_d_T)``: one point per grid node, coloured by the number of roots right of
   the imaginary axis), ``stability/boundary`` (the refined boundary) and
   ``stability/operating_point`` (the controller's current setting, labelled with its rightmost
-  root), from the controller's diagnostics (:meth:`RerunSink.set_operating_point`). The chart
+  root), from the controller's diagnostics (:meth:`RerunSink.add_diagnostics`, live and from a
+  recording's ``/diagnostics``; :meth:`RerunSink.set_operating_point`). The chart
   is computed when the first diagnostics arrive and again only when a parameter off the plane
   changes (``core.stability.chart``, ``stability_grid`` points per axis: about 0.3-0.6 s for
   41 x 41 here); the point is logged at each diagnostics message.
@@ -66,6 +67,7 @@ STABILITY, CHART, BOUNDARY, OPERATING_POINT = ('stability', 'stability/chart',
                                                'stability/operating_point')
 CHART_RANGE = {'g1': (-1.0, 1.0), 'g2': (-1.0, 1.0), 'tau_d_T': (0.0, 1.0),
                'tau_v_T': (0.0, 1.0)}
+CONTROLLER_STATUS = 'gear_controller: feedback'      # the controller's diagnostics status
 _COUNT_COLORS = ((214, 234, 214), (250, 200, 190), (235, 120, 100), (200, 50, 40),
                  (140, 20, 20))
 
@@ -390,14 +392,29 @@ class RerunSink:
 
     # --- stability chart and operating point ----------------------------------------------
 
+    def add_diagnostics(self, array, wall_ns=None):
+        """
+        Place the controller's setting from a ``DiagnosticArray`` (see :func:`controller_status`).
+
+        What the live bridge calls per message: the samples buffered so far are logged first
+        (the point belongs after them). Returns whether a point was logged.
+        """
+        found = controller_status(array)
+        if found is None:
+            return False
+        self.flush()
+        return self.set_operating_point(found[1], found[0], wall_ns)
+
     def set_operating_point(self, values, t_ns, wall_ns=None):
         """
         Log the controller's setting on the stability chart (``values``: its diagnostics).
 
         ``values`` maps the diagnostics keys to their text (``g1``, ``g2``, ``tau_d_T``,
         ``tau_v_T``, ``enabled``, ``stability``, ``rightmost_root_real``/``_imag``,
-        ``n_unstable_roots``). Returns False (nothing logged) when the setting is missing or
-        not finite. The chart is (re)computed first if a parameter off the plane changed.
+        ``n_unstable_roots``; ``d1``, ``f0``: the plant model the controller judged with,
+        which follows the plant's load, used for the chart when valid, else this sink's).
+        Returns False (nothing logged) when the setting is missing or not finite. The chart is
+        (re)computed first if a parameter off the plane or the model changed.
         """
         try:
             setting = {k: float(values[k]) for k in CHART_RANGE}
@@ -414,9 +431,10 @@ class RerunSink:
         rec.set_time(WALL_TIME, timestamp=np.datetime64(wall_ns, 'ns'))
         xn, yn = self.stability_plane
         off = tuple(sorted((k, v) for k, v in setting.items() if k not in (xn, yn)))
-        key = (off, self.plant.d1, self.plant.d2, self.plant.eta, self.plant.f0)
+        plant = self._judged_plant(values)
+        key = (off, plant.d1, plant.d2, plant.eta, plant.f0)
         if key != self._chart_key:
-            self._log_chart(setting)
+            self._log_chart(setting, plant)
             self._chart_key = key
         try:
             root = complex(float(values['rightmost_root_real']),
@@ -433,7 +451,18 @@ class RerunSink:
         self.points += 1
         return True
 
-    def _log_chart(self, setting):
+    def _judged_plant(self, values):
+        """Return this sink's plant with the controller's ``d1`` and ``f0`` where valid."""
+        try:
+            model = {k: float(values[k]) for k in ('d1', 'f0') if k in values}
+        except (TypeError, ValueError):
+            return self.plant
+        if not model or model == {k: getattr(self.plant, k) for k in model}:
+            return self.plant
+        plant = with_updates(self.plant, **model)
+        return self.plant if validate_plant(plant) else plant
+
+    def _log_chart(self, setting, plant):
         from gear_ros.core import stability as st
         xn, yn = self.stability_plane
         ranges = {}
@@ -445,7 +474,7 @@ class RerunSink:
         ys = np.linspace(*ranges[yn], self.stability_grid)
         rec = self._rec
         try:
-            ch = st.chart(self.plant, ctrl, xn, xs, yn, ys)
+            ch = st.chart(plant, ctrl, xn, xs, yn, ys)
         except ValueError as exc:
             rec.log(CHART, rr.Clear(recursive=False))
             rec.log(EVENTS, rr.TextLog(f'stability chart: {exc}', level='WARN'))
@@ -464,7 +493,8 @@ class RerunSink:
                                           radii=rr.components.Radius.ui_points(1.5)))
         else:
             rec.log(BOUNDARY, rr.Clear(recursive=False))
-        fixed = ', '.join(f'{k}={v:g}' for k, v in setting.items() if k not in (xn, yn))
+        fixed = ', '.join([f'{k}={v:g}' for k, v in setting.items() if k not in (xn, yn)]
+                          + [f'{k}={getattr(plant, k):g}' for k in ('d1', 'd2', 'eta', 'f0')])
         rec.log(EVENTS, rr.TextLog(
             f'stability chart over {xn}, {yn} ({fixed}): {100 * np.mean(ch.stable):.1f} % of '
             f'{ch.n_unstable.size} points stable (green: 0 roots right of the axis, red: 2, '
@@ -630,6 +660,41 @@ class RerunSink:
             self._force = ([], [], [])
             self.log_forces(t, u, wall)
         self._last_flush = self._clock()
+
+
+def parse_stability_plane(text):
+    """
+    Return the plane ``'X,Y'`` (``--stability-plane``) as a pair of names from CHART_RANGE.
+
+    Raises ValueError (one line) unless it names two different ones of g1, g2, tau_d_T,
+    tau_v_T.
+    """
+    plane = tuple(p.strip() for p in str(text).split(','))
+    if len(plane) != 2 or plane[0] == plane[1] or not set(plane) <= set(CHART_RANGE):
+        raise ValueError(f'--stability-plane {text}: give two different names from '
+                         f'{", ".join(CHART_RANGE)}, e.g. g1,tau_d_T')
+    return plane
+
+
+def controller_status(array):
+    """
+    Return ``(stamp_ns, {key: text})`` of the controller's status in a ``DiagnosticArray``.
+
+    ``array`` is a message object (rclpy, mcap_ros2) or a dict with the same fields (Rerun's
+    MCAP reflection). None when it holds no :data:`CONTROLLER_STATUS`. The stamp is the sim
+    time of the newest state the controller had; the values go to
+    :meth:`RerunSink.set_operating_point` (the live bridge and ``to-rerun`` alike).
+    """
+    def get(obj, key):
+        return obj[key] if isinstance(obj, dict) else getattr(obj, key)
+
+    for status in get(array, 'status'):
+        if str(get(status, 'name')) == CONTROLLER_STATUS:
+            stamp = get(get(array, 'header'), 'stamp')
+            ns = int(get(stamp, 'sec')) * NS + int(get(stamp, 'nanosec'))
+            return ns, {str(get(kv, 'key')): str(get(kv, 'value'))
+                        for kv in get(status, 'values')}
+    return None
 
 
 def _coerce(cls, name, value):

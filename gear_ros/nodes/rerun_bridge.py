@@ -34,7 +34,7 @@ import time
 
 from gear_ros import topics
 from gear_ros.io.rerun_sink import (close_recording, open_recording, parameter_event_values,
-                                    RerunSink)
+                                    parse_stability_plane, RerunSink)
 from gear_ros.nodes import conversions
 from gear_ros.nodes import runtime
 from gear_ros.nodes.qos import DIAGNOSTICS_QOS, GEAR_QOS
@@ -44,7 +44,6 @@ from rclpy.qos import qos_profile_parameter_events, QoSHistoryPolicy, QoSProfile
 from rclpy.utilities import remove_ros_args
 
 DEFAULT_SAVE = 'out/gear.rrd'
-CONTROLLER_STATUS = 'gear_controller: feedback'
 # GEAR_QOS with a deep reader queue: the bridge only watches, and a short stall (a flush, the
 # GIL) must not cost samples (depth 10 lost ~9% of a lockstep run here).
 BRIDGE_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=2000,
@@ -97,11 +96,7 @@ class RerunBridgeNode(Node):
         self._sink.add_force(*force, time.time_ns())
 
     def _on_diagnostics(self, msg):
-        for status in msg.status:
-            if status.name == CONTROLLER_STATUS:
-                self._sink.flush()               # the point belongs after the samples before it
-                self._sink.set_operating_point({kv.key: kv.value for kv in status.values},
-                                               conversions.ns_of(msg.header.stamp))
+        self._sink.add_diagnostics(msg)
 
     def _on_parameters(self, msg):
         node, values = parameter_event_values(msg)
@@ -145,45 +140,58 @@ def build_parser():
     return parser
 
 
-def main(args=None):
-    """Run the bridge until Ctrl-C or SIGTERM, then close the recording."""
-    argv = list(sys.argv if args is None else args)
+def parse_options(argv):
+    """
+    Return the bridge's options from ``argv`` (``sys.argv`` form, ROS arguments allowed).
+
+    Adds ``plane`` (the two names), ``plant``/``ctrl`` (from ``--scenario``, or None) and
+    ``units`` (a ``GearUnits`` or None), resolves the default ``--save`` and makes its
+    directory; a bad value ends in ``parser.error`` (usage and the reason, ``SystemExit(2)``)
+    with no recording opened.
+    """
     parser = build_parser()
-    opts = parser.parse_args(remove_ros_args(argv)[1:])
-    save = opts.save
-    if not (save or opts.connect or opts.spawn):
-        save = DEFAULT_SAVE
-    if save:
-        if Path(save).suffix != '.rrd':
-            parser.error(f'--save {save}: the file name must end in .rrd')
+    opts = parser.parse_args(remove_ros_args(list(argv))[1:])
+    if not (opts.save or opts.connect or opts.spawn):
+        opts.save = DEFAULT_SAVE
+    if opts.save:
+        if Path(opts.save).suffix != '.rrd':
+            parser.error(f'--save {opts.save}: the file name must end in .rrd')
         try:
-            Path(save).parent.mkdir(parents=True, exist_ok=True)
+            Path(opts.save).parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            parser.error(f'--save {save}: cannot create its directory: {exc.strerror or exc}')
-    plane = tuple(p.strip() for p in opts.stability_plane.split(','))
-    if (len(plane) != 2 or plane[0] == plane[1]
-            or not set(plane) <= {'g1', 'g2', 'tau_d_T', 'tau_v_T'}):
-        parser.error(f'--stability-plane {opts.stability_plane}: give two different names '
-                     'from g1, g2, tau_d_T, tau_v_T, e.g. g1,tau_d_T')
-    plant = ctrl = None
+            parser.error(f'--save {opts.save}: cannot create its directory: '
+                         f'{exc.strerror or exc}')
+    try:
+        opts.plane = parse_stability_plane(opts.stability_plane)
+    except ValueError as exc:
+        parser.error(str(exc))
+    opts.plant = opts.ctrl = None
     if opts.scenario:
         from gear_ros.core import load_scenario
         try:
-            plant, ctrl = load_scenario(opts.scenario)
+            opts.plant, opts.ctrl = load_scenario(opts.scenario)
         except (ValueError, OSError) as exc:
             parser.error(f'--scenario {opts.scenario}: {exc}')
     from gear_ros.core.units import GearUnits
     try:
-        units = GearUnits.from_options(opts.units, opts.face_width_mm)
+        opts.units = GearUnits.from_options(opts.units, opts.face_width_mm)
     except ValueError as exc:
         parser.error(str(exc))
+    return opts
+
+
+def main(args=None):
+    """Run the bridge until Ctrl-C or SIGTERM, then close the recording."""
+    argv = list(sys.argv if args is None else args)
+    opts = parse_options(argv)
+    units = opts.units
     try:
-        rec = open_recording(save=save, connect=opts.connect, spawn=opts.spawn,
+        rec = open_recording(save=opts.save, connect=opts.connect, spawn=opts.spawn,
                              footer=opts.footer, physical=units is not None)
     except ValueError as exc:
-        parser.error(str(exc))
-    return runtime.run(lambda context: RerunBridgeNode(rec, plant, ctrl, units=units,
-                                                       stability_plane=plane,
+        build_parser().error(str(exc))
+    return runtime.run(lambda context: RerunBridgeNode(rec, opts.plant, opts.ctrl, units=units,
+                                                       stability_plane=opts.plane,
                                                        context=context), argv,
                        'rerun_bridge', on_exit=lambda node: close_recording(rec))
 

@@ -33,16 +33,14 @@ import multiprocessing
 import os
 import time
 
-from bench_tuner_table import offline_optimum as table_optimum
+from bench_tuner_table import offline_optimum as table_optimum, recheck
 from gear_ros.core.params import ControllerParams, PlantParams
-from gear_ros.core.stability import equilibrium_stability
-from gear_ros.loop.chain_stability import abscissa as chain_abscissa
 from gear_ros.loop.optimum_table import path_points
 from gear_ros.loop.presets import preset
 from gear_ros.loop.profiles import load_profile
 from gear_ros.loop.table_builder import table_for
 from gear_ros.loop.tune_offline import run_tuning
-from gear_ros.loop.tuner import model_for, search, SearchRequest, TunerParams, with_setting
+from gear_ros.loop.tuner import model_for, search, SearchRequest, TunerParams
 import numpy as np
 
 WITHIN = 1.10
@@ -60,7 +58,9 @@ def _reference_point(args):
 
 def reference(sigmas, params, chains, workers, cache=None):
     """Return the offline optimum at every sigma (``workers`` processes; kept in ``cache``)."""
-    key = f'{chains}:{",".join(f"{s:.6f}" for s in sigmas)}'
+    lo, hi = params.box()
+    key = (f'{chains}:margin {params.min_margin:g}:box {lo.tolist()} {hi.tolist()}:'
+           + ','.join(f'{s:.6f}' for s in sigmas))
     stored = {}
     if cache and os.path.exists(cache):
         with open(cache) as fh:
@@ -83,24 +83,6 @@ def converged_after(windows, optimum_of):
     if last_bad + 1 >= len(windows):
         return None, ratios
     return windows[last_bad + 1]['t'], ratios
-
-
-def recheck(applied, chains='ideal'):
-    """Fresh exact stability of every applied setting (from the run record): plain, or chains."""
-    worst, unstable = -math.inf, 0
-    sensor, actuator, _ = preset(chains)
-    for a in applied:
-        plant = PlantParams(f0=a['f0'])
-        ctrl = with_setting(ControllerParams(), list(a['setting'].values()))
-        if chains == 'ideal':
-            res = equilibrium_stability(plant, ctrl)
-            unstable += not res.stable
-            worst = max(worst, res.spectrum.abscissa)
-        else:
-            x = chain_abscissa(plant, ctrl, sensor, actuator)
-            unstable += not x < 0.0
-            worst = max(worst, x)
-    return unstable, worst
 
 
 def every_period(trace, profile, optimum_of, after):
@@ -172,9 +154,14 @@ def main():
     ap.add_argument('--reference-cache', help='JSON file keeping the reference between runs')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--tuner', action='append', default=[], metavar='NAME=VALUE',
-                    help='override a tuner parameter for the run-up (numbers only)')
+                    help='override a tuner parameter (numbers only): the runs and the '
+                         'reference (its box and margin)')
     args = ap.parse_args()
-    params = TunerParams()
+    extra = {}
+    for item in args.tuner:
+        name, _, text = item.partition('=')
+        extra[name] = type(getattr(TunerParams(), name))(float(text))
+    params = TunerParams(**extra)
     print(f'# bench_tuner (load {"/".join(f"{v:.2f}" for v in os.getloadavg())}, chains '
           f'{args.chains}, table spacing {args.table_spacing:g})')
     results = {}
@@ -200,7 +187,8 @@ def main():
     # 2. per method at sigma = 0
     rows = [] if args.skip_fixed else [
         fixed_point('model', 40 if args.quick else 80, params, opt0),
-        fixed_point('es', 150 if args.quick else 400, TunerParams(method='es'), opt0)]
+        fixed_point('es', 150 if args.quick else 400, TunerParams(method='es', **extra),
+                    opt0)]
     print('\nper method at sigma = 0 (optimum %.4f), from the baseline gains:' % opt0)
     print('| method | periods run | converged (periods, within 10 %) | final cost / optimum '
           '| settings applied | unstable applied | max abscissa applied | wall s |')
@@ -216,13 +204,9 @@ def main():
     # 3. run-up through resonance
     rates = {} if args.rate is None else {f'rate_{n}': args.rate for n in
                                           ('g1', 'g2', 'tau_d_T', 'tau_v_T')}
-    extra = {}
-    for item in args.tuner:
-        name, _, text = item.partition('=')
-        extra[name] = type(getattr(params, name))(float(text))
     profile = load_profile('run_up')
     T0 = PlantParams(sigma=-0.3).forcing_period
-    for method in args.runup_methods.split(','):
+    for method in [m for m in args.runup_methods.split(',') if m not in ('', 'none')]:
         p = TunerParams(method=method, **rates, **extra)
         model = None if method == 'es' else model_for(args.chains)
         table = None
@@ -290,8 +274,9 @@ def main():
     # 4. load step: rollback
     profile = load_profile('load_step')
     for method in () if args.skip_load_step else ('model', 'es'):
-        r = run_tuning(PlantParams(), ControllerParams(), TunerParams(method=method, **rates),
-                       profile=profile, t_end=900.0 if args.quick else profile.duration,
+        r = run_tuning(PlantParams(), ControllerParams(),
+                       TunerParams(method=method, **rates, **extra), profile=profile,
+                       t_end=900.0 if args.quick else profile.duration,
                        model=None if method == 'es' else model_for(args.chains),
                        chains=chains)
         events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]

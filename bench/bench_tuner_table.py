@@ -5,7 +5,9 @@ At the resonance (sigma = 0, baseline scenario) from the baseline gains, over th
 in lockstep (deterministic): per method and chain, the convergence time (forcing periods until
 every later window stays within 10 % of the offline optimum), the final cost against the
 offline optimum (median of the last 5 windows), settings applied, and every applied setting
-re-checked with a fresh exact stability computation (unstable ones, worst abscissa).
+re-checked with a fresh exact stability computation (unstable ones, worst abscissa; on the
+lab chains the chain-aware one, ``loop.chain_stability``, which the tuner's safety test also
+uses with the chain model).
 
 The offline optimum over the tuner's box: a 3^4 grid of the chain's offline model (ideal:
 ``core.sweep.steady_batch``; lab: ``loop.offline.solve_loop`` with the lab rig's chains,
@@ -71,14 +73,22 @@ def offline_optimum(plant, params, model, evals=120, starts=3):
     return best, lo + best_z * span
 
 
-def recheck(applied):
-    """Fresh exact stability of every applied setting (from the run record)."""
+def recheck(applied, chains='ideal'):
+    """Fresh exact stability of every applied setting (from the run record): plain, or chains."""
+    from gear_ros.loop.chain_stability import abscissa
     worst, unstable = -math.inf, 0
+    sensor, actuator, _ = preset(chains)
     for a in applied:
-        res = equilibrium_stability(PlantParams(f0=a['f0']), with_setting(
-            ControllerParams(), list(a['setting'].values())))
-        unstable += not res.stable
-        worst = max(worst, res.spectrum.abscissa)
+        plant = PlantParams(f0=a['f0'])
+        ctrl = with_setting(ControllerParams(), list(a['setting'].values()))
+        if chains == 'ideal':
+            res = equilibrium_stability(plant, ctrl)
+            unstable += not res.stable
+            worst = max(worst, res.spectrum.abscissa)
+        else:
+            x = abscissa(plant, ctrl, sensor, actuator)
+            unstable += not x < 0.0
+            worst = max(worst, x)
     return unstable, worst
 
 
@@ -123,7 +133,7 @@ def main():
                            chains=chains)
             wall = time.perf_counter() - t0
             conv, ratios = converged(r['windows'], opt)
-            unstable, worst = recheck(r['applied'])
+            unstable, worst = recheck(r['applied'], chain)
             final = float(np.median(ratios[-5:]))
             row = {'chain': chain, 'method': method, 'periods': periods, 'optimum': opt,
                    'converged_periods': conv, 'final_ratio': final,

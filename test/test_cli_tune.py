@@ -81,7 +81,7 @@ def test_a_built_table_is_used_by_the_run_and_must_fit(tmp_path):
     built = gear_ros('tune', '--profile', profile, '--build-table', table, '--workers', 1,
                      '--json')
     assert json.loads(built.stdout) == {'table': str(table), 'points': 2}
-    run = gear_ros('tune', '--profile', profile, '--table', table, '--periods', 10, '--json',
+    run = gear_ros('tune', '--profile', profile, '--table', table, '--periods', 25, '--json',
                    '--out', tmp_path / 'run.json', '--tuner', 'window_periods=2',
                    '--tuner', 'settle_periods=1')
     summary = json.loads(run.stdout)

@@ -128,7 +128,7 @@ def test_a_table_fits_only_its_plant_box_margin_and_model():
     assert table.mismatches(CTRL, PARAMS, 'ideal', replace(PLANT, sigma=0.2, f=0.3)) == []
     assert 'plant' in table.mismatches(CTRL, PARAMS, 'ideal', replace(PLANT, d1=0.3))[0]
     assert 'box' in table.mismatches(CTRL, replace(PARAMS, g1_max=0.4), 'ideal')[0]
-    assert 'min_margin' in table.mismatches(CTRL, replace(PARAMS, min_margin=0.05), 'ideal')[0]
+    assert 'min_margin' in table.mismatches(CTRL, replace(PARAMS, min_margin=0.1), 'ideal')[0]
     assert 'model' in table.mismatches(CTRL, PARAMS, 'lab')[0]
     with pytest.raises(ValueError, match='does not fit'):
         Tuner(replace(PARAMS, g1_max=0.4), CTRL, table=table)

@@ -134,8 +134,9 @@ class TunerParams:
                                 bounds=(0.0, 10.0))
     rate_tau_v_T: float = param(0.02, 'Rate limit of tau_v_T', unit='T per forcing period',
                                 bounds=(0.0, 10.0))
-    min_margin: float = param(0.01, 'Stability margin: rightmost root Re(lambda) <= '
-                              '-min_margin', bounds=(0.0, 1.0))
+    min_margin: float = param(0.05, 'Stability margin: rightmost root Re(lambda) <= '
+                              '-min_margin (also how fast a transient must decay: 1 / '
+                              'min_margin is its longest time constant)', bounds=(0.0, 1.0))
     rollback_factor: float = param(1.5, 'Roll back when a window costs more than this times '
                                    'the last good one', bounds=(1.0, 100.0))
     es_gain: float = param(0.3, 'Extremum seeking: integrator gain (box fraction per period '

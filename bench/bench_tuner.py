@@ -179,8 +179,14 @@ def main():
         print(f'| {s:+.3f} | {a:.4f} |')
     results['reference'] = {'sigma': sigmas.tolist(), 'optimum': ref}
 
+    best_known = []        # (sigma, cost) of the table's optima: the reference takes the lower
+
     def optimum_of(sigma):
-        return float(np.interp(sigma, sigmas, ref))
+        r = float(np.interp(sigma, sigmas, ref))
+        if best_known:
+            s, c = np.array(best_known).T
+            r = min(r, float(np.interp(sigma, s, c)))
+        return r
 
     opt0 = optimum_of(0.0)
 
@@ -217,6 +223,11 @@ def main():
                               args.chains, workers=args.workers)
             print(f'\noptimum table: {len(table)} points, {time.perf_counter() - t0:.0f} s '
                   f'(built, or read from {table.path})')
+            best_known[:] = sorted((float(pt[0]), per[0][1]) for pt, per in zip(
+                table.points, table.optima) if per)
+            lower = [(s, c, optimum_of(s)) for s, c in zip(sigmas, ref) if optimum_of(s) < c]
+            print(f'reference lowered to the table optimum at {len(lower)} of {len(sigmas)} '
+                  'points' + ''.join(f'; {s:+.3f}: {c:.4f} -> {o:.4f}' for s, c, o in lower))
         if method != 'es':
             times = search_times(p, args.chains, table, np.linspace(-0.25, 0.25, 3))
             print('one optimisation, median wall s: ' + ', '.join(

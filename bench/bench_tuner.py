@@ -284,24 +284,28 @@ def main():
 
     # 4. load step: rollback
     profile = load_profile('load_step')
-    for method in () if args.skip_load_step else ('model', 'es'):
+    cases = () if args.skip_load_step else (('model', ()), ('model', ('f', 'f0')),
+                                            ('es', ()))
+    for method, unmeasured in cases:
         r = run_tuning(PlantParams(), ControllerParams(),
                        TunerParams(method=method, **rates, **extra), profile=profile,
                        t_end=900.0 if args.quick else profile.duration,
                        model=None if method == 'es' else model_for(args.chains),
-                       chains=chains)
+                       chains=chains, unmeasured=unmeasured)
         events = [(w['t'], w['cost'], w['events']) for w in r['windows'] if w['events']]
         before = [w['cost'] for w in r['windows'] if w['t'] < 600.0][-1]
         after = [w['cost'] for w in r['windows'] if 600.0 < w['t'] < 1200.0]
-        print(f'\nload step ({method}; f 0.2 -> 0.4, f0 0.215 -> 0.3 at t = 600, back at '
+        label = method + ('' if not unmeasured else ', load not measured')
+        print(f'\nload step ({label}; f 0.2 -> 0.4, f0 0.215 -> 0.3 at t = 600, back at '
               f'1200): cost before {before:.4f}, first after {after[0]:.4f}, last before the '
               f'return {after[-1]:.4f}; events: ' + ('; '.join(
                   f't = {t:.0f} cost {c:.4f} {",".join(e)}' for t, c, e in events) or 'none'))
         unstable, worst = recheck(r['applied'], args.chains)
         print(f'rollbacks {r["rollbacks"]}, applied {len(r["applied"])}, unstable applied '
-              f'{unstable}, final cost {r["windows"][-1]["cost"]:.4f}')
-        results[f'load_step_{method}'] = {'events': events, 'rollbacks': r['rollbacks'],
-                                          'unstable': unstable}
+              f'{unstable} (max abscissa {worst:.4f}), final cost '
+              f'{r["windows"][-1]["cost"]:.4f}')
+        results[f'load_step_{label}'] = {'events': events, 'rollbacks': r['rollbacks'],
+                                         'unstable': unstable}
     if args.json:
         with open(args.json, 'w') as fh:
             json.dump(results, fh, default=float)

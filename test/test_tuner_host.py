@@ -160,3 +160,21 @@ def test_rollback_when_the_load_steps_up():
     assert tuple(rb['setting'].values()) == windows[i - 1]['setting']
     assert r['rollbacks'] >= 1 and after
     assert all(a['abscissa'] <= -params.min_margin for a in r['applied'])
+
+
+def test_an_unmeasured_load_is_not_seen_by_the_tuner_and_still_rolls_back():
+    """The same step with ``f`` unmeasured: the windows report f = 0.2, ES still rolls back."""
+    profile = parse_profile({'segments': [{'duration': 150.0},
+                                          {'duration': 60.0, 'f': 0.4, 'shape': 'step'}]},
+                            'step')
+    params = TunerParams(method='es')
+    seen = run_tuning(PlantParams(), ControllerParams(), params, profile=profile, t_end=210.0)
+    hidden = run_tuning(PlantParams(), ControllerParams(), params, profile=profile,
+                        t_end=210.0, unmeasured=('f',))
+    assert {w['op'][2] for w in seen['windows']} == {0.2, 0.4}
+    assert {w['op'][2] for w in hidden['windows']} == {0.2}
+    # the plant ran the same step: the measured costs are the same, so is the rollback
+    assert [w['cost'] for w in hidden['windows']] == [w['cost'] for w in seen['windows']]
+    assert hidden['rollbacks'] == seen['rollbacks'] >= 1
+    with pytest.raises(ValueError, match='unmeasured: load not among'):
+        run_tuning(PlantParams(), ControllerParams(), params, t_end=10.0, unmeasured=('load',))

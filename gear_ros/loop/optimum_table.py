@@ -129,26 +129,23 @@ class OptimumTable:
         near, far = (self.optima[i], self.optima[j]) if w <= 0.5 else (
             self.optima[j], self.optima[i])
         wf = w if w <= 0.5 else 1.0 - w          # the weight of the far end
-        pairs = []
-        for th, c in near:
-            z = (th - self._lo) / self._span
-            match = min(far, default=None, key=lambda o: np.max(np.abs(
-                (o[0] - self._lo) / self._span - z)))
-            if match is not None and np.max(np.abs(
-                    (match[0] - self._lo) / self._span - z)) <= MATCH:
-                pairs.append(((1 - wf) * c + wf * match[1], (1 - wf) * th + wf * match[0]))
-        for th, c in far:
-            z = (th - self._lo) / self._span
-            match = min(near, default=None, key=lambda o: np.max(np.abs(
-                (o[0] - self._lo) / self._span - z)))
-            if match is not None and np.max(np.abs(
-                    (match[0] - self._lo) / self._span - z)) <= MATCH:
-                pairs.append((wf * c + (1 - wf) * match[1], wf * th + (1 - wf) * match[0]))
+        pairs = self._pairs(near, far, wf) + self._pairs(far, near, 1.0 - wf)
         pairs.sort(key=lambda pc: pc[0])
         out = []
         for th in [th for _, th in pairs] + [th for th, _ in near] + [th for th, _ in far]:
             if all(np.max(np.abs(th - o)) > 1e-9 for o in out):
                 out.append(th)
+        return out
+
+    def _pairs(self, ends, others, w_other):
+        """Return ``[(cost, theta)]``: each of ``ends`` with its basin in ``others``, mixed."""
+        out = []
+        for th, c in ends:
+            z = (th - self._lo) / self._span
+            dist = [np.max(np.abs((o - self._lo) / self._span - z)) for o, _ in others]
+            if dist and min(dist) <= MATCH:
+                o, oc = others[int(np.argmin(dist))]
+                out.append(((1 - w_other) * c + w_other * oc, (1 - w_other) * th + w_other * o))
         return out
 
     # ---- files ----

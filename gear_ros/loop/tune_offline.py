@@ -9,6 +9,7 @@ and its live decisions go to the controller loop's ``set_params`` (as the tuner 
 the controller's parameter service). The record holds every window's cost and every applied
 setting with its stability abscissa, so a run can be checked afterwards.
 """
+from dataclasses import replace
 import math
 
 from gear_ros.core.params import PlantTiming
@@ -20,7 +21,7 @@ LOCKSTEP = PlantTiming(mode='lockstep', wait_for_subscribers=0)
 
 
 def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, model=None,
-               trace_every=10, chains=None, table=None):
+               trace_every=10, chains=None, table=None, unmeasured=()):
     """
     Run the tuner for ``t_end`` (sim time) or ``periods`` (of the starting forcing period).
 
@@ -28,6 +29,9 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     ActuatorParams, LoadParams, seed)`` (``PlantLoop``'s; default ideal). The tuner sees what the
     sensor measured (as the node does: the measured joint of ``/gear/state``); the trace
     holds the true ``x``. ``model``, ``table``: the tuner's (:class:`~gear_ros.loop.tuner.Tuner`).
+    ``unmeasured``: operating values (of ``sigma``, ``f0``, ``f``, ``kf``) the tuner is not
+    told: it sees them at their starting values however the profile moves them (a load that
+    is not measured).
 
     Returns a dict: ``windows`` (per window: t, cost, operating point, setting, events),
     ``applied`` (t, setting, reason, abscissa of the setting), ``trace`` (t, x every
@@ -39,9 +43,19 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
     loop = InProcessLoop(plant, ctrl, LOCKSTEP, profile=profile, chains=chains)
     tuner = Tuner(params, ctrl, model, table)
     start_plant = loop.plant.plant
+    from gear_ros.loop.profiles import PROFILE_PARAMS
+    unknown = [n for n in unmeasured if n not in PROFILE_PARAMS]
+    if unknown:
+        raise ValueError(f'unmeasured: {", ".join(unknown)} not among '
+                         f'{", ".join(PROFILE_PARAMS)}')
+    held = {n: getattr(start_plant, n) for n in unmeasured}
+
+    def seen(p):
+        return replace(p, **held) if held else p
+
     if profile is not None:
         # the tuner plans along the profile's ramps (the node plays the profile too)
-        tuner.schedule = lambda now, then: profile.plant_ahead(plant, now, then)
+        tuner.schedule = lambda now, then: seen(profile.plant_ahead(plant, now, then))
     if t_end is None:
         t_end = periods * start_plant.forcing_period
     n_total = int(round(t_end / plant.dt))
@@ -68,7 +82,7 @@ def run_tuning(plant, ctrl, params, profile=None, t_end=None, periods=None, mode
         trace_t.extend((ks[sel] * plant.dt).tolist())
         trace_x.extend(xs[sel].tolist())
         ops.append((ks[-1] * plant.dt,) + operating_point(loop.plant.plant))
-        for d in tuner.feed(ks * plant.dt, np.asarray(xms), loop.plant.plant):
+        for d in tuner.feed(ks * plant.dt, np.asarray(xms), seen(loop.plant.plant)):
             if params.apply != 'live':
                 continue
             new = with_setting(loop.controller.ctrl, d.setting)

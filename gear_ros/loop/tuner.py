@@ -116,7 +116,7 @@ class TunerParams:
     settle_tol: float = param(0.02, 'After settle_periods, periods are discarded until one '
                               'costs within this fraction of the one before (the transient '
                               'is over); 0: settle_periods only', bounds=(0.0, 1.0))
-    settle_max_periods: int = param(40, 'At most this many periods discarded after a change',
+    settle_max_periods: int = param(20, 'At most this many periods discarded after a change',
                                     unit=PERIODS, bounds=(0, 10000))
     g1_min: float = param(0.0, 'Box: lower bound of g1', bounds=(-2.0, 2.0))
     g1_max: float = param(0.3, 'Box: upper bound of g1', bounds=(-2.0, 2.0))

@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 
-LONG = ('bench_soak.py',)      # optional: minutes to hours
+LONG = ('bench_soak.py', 'bench_tuner_realtime.py')   # optional: minutes to hours
 
 
 def main(argv=None):

@@ -91,7 +91,7 @@ def every_period(trace, profile, optimum_of, after):
 
     Transients included (the tuner's windows skip them): the trace is cut into forcing
     periods of the profile's sigma at each period's start; per period the half peak-to-peak
-    over the optimum at its middle. Returns the ratios.
+    over the optimum at its middle. Returns ``[(t_middle, sigma_middle, ratio)]``.
     """
     t, x = np.asarray(trace['t']), np.asarray(trace['x'])
     out, start = [], after
@@ -102,7 +102,7 @@ def every_period(trace, profile, optimum_of, after):
             return out
         sel = (t >= start) & (t < end)
         mid = profile.values_at(PlantParams(), 0.5 * (start + end))['sigma']
-        out.append(0.5 * float(np.ptp(x[sel])) / optimum_of(mid))
+        out.append((0.5 * (start + end), mid, 0.5 * float(np.ptp(x[sel])) / optimum_of(mid)))
         start = end
 
 
@@ -266,11 +266,14 @@ def main():
                     w = r['windows'][i]
                     print(f'  over: t = {w["t"]:.0f}, sigma = {w["op"][0]:+.4f}, ratio '
                           f'{x:.3f}, setting {tuple(round(v, 3) for v in w["setting"])}')
-            periods = every_period(r['trace'], profile, optimum_of, r['windows'][first]['t'])
+            listed = every_period(r['trace'], profile, optimum_of, r['windows'][first]['t'])
+            periods = [x for _, _, x in listed]
             print(f'every forcing period of the true x from there (transients included): '
                   f'{sum(x <= WITHIN for x in periods)} of {len(periods)} within 10 %, '
                   f'{sum(x <= 1.25 for x in periods)} within 25 %, max ratio '
-                  f'{max(periods):.3f}, median {np.median(periods):.3f}')
+                  f'{max(periods):.3f}, median {np.median(periods):.3f}; over 10 %: '
+                  + (', '.join(f't {t:.0f} sigma {sg:+.3f} {x:.2f}x' for t, sg, x in listed
+                               if x > WITHIN) or 'none'))
         print(f'within 10 % of the optimum at every later window after: {within}; '
               f'windows over: {sum(x > WITHIN for x in ratios)} of {len(ratios)}; '
               f'max ratio after it: {max(after) if after else math.nan:.3f}')

@@ -113,7 +113,8 @@ def main():
     print(f'plant: {t[-1]:.0f} sim time units in {wall:.0f} s wall '
           f'({t[-1] / PlantParams().dt / wall:.0f} steps/s; the profile is {t_end:.0f})')
     trace = {'t': t.tolist(), 'x': x.tolist()}
-    periods = every_period(trace, profile, optimum_of, 0.0)
+    listed = every_period(trace, profile, optimum_of, 0.0)
+    periods = [x for _, _, x in listed]
     first = next((i for i, r in enumerate(periods) if r <= WITHIN), None)
     if first is None:
         print('no forcing period within 10 % of the optimum')
@@ -123,7 +124,9 @@ def main():
         print(f'every forcing period of the true x from the first within 10 % (period '
               f'{first}, t ~ {first * T0:.0f}): {sum(r <= WITHIN for r in rest)} of '
               f'{len(rest)} within 10 %, {sum(r <= 1.25 for r in rest)} within 25 %, max '
-              f'{max(rest):.3f}, median {np.median(rest):.3f}')
+              f'{max(rest):.3f}, median {np.median(rest):.3f}; over 10 %: '
+              + (', '.join(f't {t:.0f} sigma {sg:+.3f} {x:.2f}x' for t, sg, x in listed[first:]
+                           if x > WITHIN) or 'none'))
     searching = [r.get('searching') == 'True' for r in reports]
     waiting = [int(r.get('samples_waiting', 0)) for r in reports]
     last = reports[-1] if reports else {}

@@ -156,11 +156,19 @@ def _message_column(batch):
     return names[0], batch.column(names[0])
 
 
-def _read_rerun(path, wanted):
-    # Rerun's decoder logs every message it cannot decode on stderr (many lines); the count
-    # check in read_run reports that in one line instead. Only before rerun starts its logger.
+def _quiet_mcap_decoder():
+    """
+    Keep Rerun's MCAP decoder off stderr (it logs every message it cannot decode: many lines).
+
+    The count check in :func:`read_run` reports that in one line instead. It takes effect
+    only before rerun is imported (its logger starts then), so :func:`run` calls it first.
+    """
     if 'rerun' not in sys.modules and not os.environ.get('RUST_LOG'):
         os.environ['RUST_LOG'] = 'warn,re_mcap=off'
+
+
+def _read_rerun(path, wanted):
+    _quiet_mcap_decoder()
     from rerun.chunk import McapReader
     reader = McapReader(str(path), decoders=['ros2_reflection'],
                         include_topic_regex=[f'^{re.escape(t)}$' for t in wanted])
@@ -346,6 +354,7 @@ def _check_writable(out):
 
 def run(args):
     """Convert; print one summary line."""
+    _quiet_mcap_decoder()
     src = Path(args.mcap)
     out = Path(args.output) if args.output else src.with_suffix('.rrd')
     if out.suffix != '.rrd':

@@ -141,12 +141,14 @@ def test_inline_host_equals_the_synchronous_tuner(cheap_search):
     assert a == b and a
 
 
+LOAD_STEP = parse_profile({'segments': [{'duration': 150.0},
+                                        {'duration': 60.0, 'f': 0.4, 'shape': 'step'}]},
+                          'step')                # the dynamic load doubles at t = 150
+
+
 def test_rollback_when_the_load_steps_up():
     """ES over the offline loop; the dynamic load doubles at t = 150 (about 23 periods)."""
-    profile = parse_profile({'segments': [{'duration': 150.0},
-                                          {'duration': 60.0, 'f': 0.4, 'shape': 'step'}]},
-                            'step')
-    params = TunerParams(method='es')
+    profile, params = LOAD_STEP, TunerParams(method='es')
     r = run_tuning(PlantParams(), ControllerParams(), params, profile=profile, t_end=210.0)
     windows = r['windows']
     before = [w for w in windows if w['t'] < 150.0]
@@ -164,10 +166,7 @@ def test_rollback_when_the_load_steps_up():
 
 def test_an_unmeasured_load_is_not_seen_by_the_tuner_and_still_rolls_back():
     """The same step with ``f`` unmeasured: the windows report f = 0.2, ES still rolls back."""
-    profile = parse_profile({'segments': [{'duration': 150.0},
-                                          {'duration': 60.0, 'f': 0.4, 'shape': 'step'}]},
-                            'step')
-    params = TunerParams(method='es')
+    profile, params = LOAD_STEP, TunerParams(method='es')
     seen = run_tuning(PlantParams(), ControllerParams(), params, profile=profile, t_end=210.0)
     hidden = run_tuning(PlantParams(), ControllerParams(), params, profile=profile,
                         t_end=210.0, unmeasured=('f',))

@@ -79,29 +79,22 @@ class TunerNode(Node):
                    'plant': (PlantParams, ('d1', 'd2', 'eta', 'f0', 'f', 'kf', 'sigma', 'dt')),
                    'ctrl': (ControllerParams, CTRL_FIELDS)},
             _validate, self._on_params, read_only=('dt', 'max_delay_T'))
-        target = self.declare_parameter(
-            'controller', 'gear_controller', ParameterDescriptor(
-                description='Name of the controller node whose parameters are tuned',
-                read_only=True)).value
-        self._plant_node = self.declare_parameter(
-            'plant_node', 'gear_plant', ParameterDescriptor(
-                description='Name of the plant node whose parameter events give the '
-                            'operating point', read_only=True)).value
-        profile_name = self.declare_parameter(
-            'profile', '', ParameterDescriptor(
-                description='The operating profile the plant plays (the same preset or file '
-                            'as the profile parameter of the plant; empty: none)',
-                read_only=True)).value
-        model = self.declare_parameter(
-            'model', 'ideal', ParameterDescriptor(
-                description='The model of the model and bo methods: ideal, or the chain '
-                            'preset the plant runs (lab, degraded: the chain model and the '
-                            'chain-aware safety test)', read_only=True)).value
-        table = self.declare_parameter(
-            'optimum_table', '', ParameterDescriptor(
-                description='An optimum table file (gear-ros tune --build-table) for the '
-                            'model and bo methods to start from (empty: none)',
-                read_only=True)).value
+        target = self._read_only(
+            'controller', 'gear_controller', 'Name of the controller node whose parameters '
+            'are tuned')
+        self._plant_node = self._read_only(
+            'plant_node', 'gear_plant', 'Name of the plant node whose parameter events give '
+            'the operating point')
+        profile_name = self._read_only(
+            'profile', '', 'The operating profile the plant plays (the same preset or file as '
+            'the profile parameter of the plant; empty: none)')
+        model = self._read_only(
+            'model', 'ideal', 'The model of the model and bo methods: ideal, or the chain '
+            'preset the plant runs (lab, degraded: the chain model and the chain-aware '
+            'safety test)')
+        table = self._read_only(
+            'optimum_table', '', 'An optimum table file (gear-ros tune --build-table) for the '
+            'model and bo methods to start from (empty: none)')
         snap = self._gate.snapshot
         self.plant = self._gate_plant = snap['plant']
         profile = load_profile(profile_name, self.plant) if profile_name else None
@@ -134,6 +127,11 @@ class TunerNode(Node):
         self._newest_ns = 0
         self.get_logger().info(f'tuning /{target}: method {self.tuner.params.method}, apply '
                                f'{self.tuner.params.apply}', once=True)
+
+    def _read_only(self, name, default, description):
+        """Declare a read-only parameter; return its value."""
+        return self.declare_parameter(name, default, ParameterDescriptor(
+            description=description, read_only=True)).value
 
     # ---- callbacks store ----
     def _on_state(self, msg):

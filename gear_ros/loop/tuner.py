@@ -263,8 +263,8 @@ class ChainModel(Model):
 
     The cost of a setting is the half peak-to-peak of the *measured* ``x`` over the last
     ``window`` of ``periods`` forcing periods from the static equilibrium (the chains'
-    seeded noise included: deterministic). One compiled solve per setting (not batched):
-    about 0.3 s each on this machine at ``periods = 100``.
+    seeded noise included: deterministic). One compiled solve per setting (not batched; its
+    cost is in the README's tuner section).
     """
 
     def __init__(self, sensor, actuator, load, seed=0, periods=100, window=20, spec=None):

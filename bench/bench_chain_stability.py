@@ -8,33 +8,17 @@ equilibrium, peaks fitted after the faster modes died out), and the time of one 
 computation. ``python bench/bench_chain_stability.py``
 """
 from dataclasses import replace
-import math
 import sys
 import time
 
-from gear_ros.core import load_scenario, with_updates
+from gear_ros.core import load_scenario
 from gear_ros.core import stability as st
 from gear_ros.loop import presets
 from gear_ros.loop.actuator import ActuatorParams as A
 from gear_ros.loop.chain_stability import chain_stability
-from gear_ros.loop.offline import solve_loop
+from gear_ros.loop.offline import simulated_rate
 from gear_ros.loop.sensor import SensorParams as S
-import numpy as np
 from tables import print_table
-
-
-def growth(plant, ctrl, sensor, actuator, xe, omega, expected):
-    """Return the fitted growth rate (the test's method, test_loop_chain_stability.py)."""
-    t_end = min(400.0, 20.0 / abs(expected))
-    kick = 1e-2 if expected < 0.0 else 1e-5
-    res = solve_loop(with_updates(plant, f=0.0, kf=0.0), ctrl, sensor, actuator, t_end=t_end,
-                     x0=xe + kick)
-    t = np.arange(res.x.size) * plant.dt
-    y = np.abs(res.x - xe)
-    w = int(2.0 * math.pi / omega / plant.dt)
-    peaks = [i * w + int(np.argmax(y[i * w:(i + 1) * w]))
-             for i in range(int(0.4 * t_end / (w * plant.dt)), y.size // w)]
-    return float(np.polyfit(t[peaks], np.log(y[peaks]), 1)[0])
 
 
 def linear_parts(name):
@@ -71,7 +55,7 @@ def main():
         lin, sp = chain_stability(plant, ctrl, sensor, actuator)
         ms = 1e3 * (time.perf_counter() - t0)
         z = next(r for r in sp.roots if r.imag > 0.1)
-        rate = growth(plant, ctrl, sensor, actuator, lin.xe, z.imag, sp.abscissa)
+        rate = simulated_rate(plant, ctrl, sensor, actuator, lin.xe, z.imag, sp.abscissa)
         rows.append([name, len(lin.states), f'{sp.abscissa:.5f}', f'{rate:.5f}',
                      f'{100 * (rate - sp.abscissa) / abs(sp.abscissa):+.1f}',
                      f'{sp.abscissa - plain:+.4f}', f'{ms:.0f}'])

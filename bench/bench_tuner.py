@@ -5,15 +5,14 @@ Benchmark the online tuner over the offline loop (lockstep, deterministic): what
    offline model (steady amplitude, ``sampled`` law at dt = 0.01), safe settings only
    (equilibrium abscissa <= -min_margin), polished by bounded Nelder-Mead from the best grid
    point. This reference does not use the tuner's search path (the tuner warm-starts).
-2. Per method at a fixed operating point (sigma = 0, the resonance): convergence time (the
-   first window after which every window stays within 10 % of the offline optimum), final cost
-   against the optimum, settings applied, the largest abscissa applied.
-3. Run-up through resonance (profile ``run_up``: sigma -0.3 -> 0.3 over 3000 time units,
+2. Run-up through resonance (profile ``run_up``: sigma -0.3 -> 0.3 over 3000 time units,
    continuous phase) from the baseline gains: per window the measured cost against the offline
    optimum at the window's sigma (interpolated between the reference points), the first
    period after which every window stays within 10 %, and every applied setting re-checked
    from the run record with a fresh exact stability computation.
-4. Load step (profile ``load_step``): rollbacks and when.
+3. Load step (profile ``load_step``): rollbacks and when.
+
+The fixed operating point (sigma = 0), per method and chains, is ``bench_tuner_table.py``.
 
 Options: ``--chains lab`` runs the plant with the lab rig's sensor, actuator and load chains
 (the model methods then use the chain model, the safety test and the recheck the chain-aware
@@ -123,26 +122,10 @@ def search_times(params, chains, table, sigmas):
     return out
 
 
-def fixed_point(method, periods, params, opt):
-    t0 = time.perf_counter()
-    r = run_tuning(PlantParams(), ControllerParams(), params, periods=periods)
-    wall = time.perf_counter() - t0
-    T = PlantParams().forcing_period
-    t_conv, ratios = converged_after(r['windows'], lambda s: opt)
-    unstable, worst = recheck(r['applied'])
-    return {'method': method, 'periods_run': periods,
-            'converged_periods': None if t_conv is None else t_conv / T,
-            'final_ratio': ratios[-1], 'first_cost': r['windows'][0]['cost'],
-            'final_cost': r['windows'][-1]['cost'], 'applied': len(r['applied']),
-            'unstable_applied': unstable, 'max_abscissa': worst, 'wall_s': wall,
-            'final': r['final']}
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--quick', action='store_true')
     ap.add_argument('--json', help='write the results to this file')
-    ap.add_argument('--skip-fixed', action='store_true', help='skip the fixed-point table')
     ap.add_argument('--runup-methods', default='model,es', help='methods for the run-up')
     ap.add_argument('--rate', type=float, help='every rate limit (per forcing period) for the '
                     'run-up and load step (default: the tuner default 0.02)')
@@ -188,26 +171,7 @@ def main():
             r = min(r, float(np.interp(sigma, s, c)))
         return r
 
-    opt0 = optimum_of(0.0)
-
-    # 2. per method at sigma = 0
-    rows = [] if args.skip_fixed else [
-        fixed_point('model', 40 if args.quick else 80, params, opt0),
-        fixed_point('es', 150 if args.quick else 400, TunerParams(method='es', **extra),
-                    opt0)]
-    print('\nper method at sigma = 0 (optimum %.4f), from the baseline gains:' % opt0)
-    print('| method | periods run | converged (periods, within 10 %) | final cost / optimum '
-          '| settings applied | unstable applied | max abscissa applied | wall s |')
-    print('|---|---|---|---|---|---|---|---|')
-    for r in rows:
-        conv = 'not within 10 %' if r['converged_periods'] is None else \
-            f'{r["converged_periods"]:.0f}'
-        print(f'| {r["method"]} | {r["periods_run"]} | {conv} | {r["final_ratio"]:.3f} | '
-              f'{r["applied"]} | {r["unstable_applied"]} | {r["max_abscissa"]:.4f} | '
-              f'{r["wall_s"]:.0f} |')
-    results['fixed'] = rows
-
-    # 3. run-up through resonance
+    # 2. run-up through resonance
     rates = {} if args.rate is None else {f'rate_{n}': args.rate for n in
                                           ('g1', 'g2', 'tau_d_T', 'tau_v_T')}
     profile = load_profile('run_up')
@@ -285,7 +249,7 @@ def main():
                                        'unstable': unstable, 'max_abscissa': worst,
                                        'applied': len(r['applied']), 'wall_s': wall}
 
-    # 4. load step: rollback
+    # 3. load step: rollback
     profile = load_profile('load_step')
     cases = () if args.skip_load_step else (('model', ()), ('model', ('f', 'f0')),
                                             ('es', ()))

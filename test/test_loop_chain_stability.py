@@ -8,14 +8,13 @@ samples) agree with the rightmost root, for each element and for the lab and deg
 (noise, quantisation, limits and hysteresis off: the linear parts).
 """
 from dataclasses import replace
-import math
 
-from gear_ros.core import load_scenario, with_updates
+from gear_ros.core import load_scenario
 from gear_ros.core import stability as st
 from gear_ros.loop import presets
 from gear_ros.loop.actuator import ActuatorParams
 from gear_ros.loop.chain_stability import chain_margins, chain_stability, chain_system
-from gear_ros.loop.offline import solve_loop
+from gear_ros.loop.offline import simulated_rate
 from gear_ros.loop.sensor import SensorParams
 import numpy as np
 import pytest
@@ -33,27 +32,6 @@ def linear_parts(name):
                     dropout=0.0),
             replace(actuator, u_max=0.0, slew_rate=0.0, bw_alpha=0.0, stroke=0.0,
                     stiffness=0.0))
-
-
-def simulated_rate(plant, ctrl, sensor, actuator, xe, omega, expected):
-    """
-    Growth rate of ``|x - xe|`` of the unforced emulated loop, kicked off its equilibrium.
-
-    A line through the log of the peaks per oscillation after ``0.4 t_end`` (the faster
-    modes the kick excites have died out by then), ``t_end = 20 / |expected|`` (at most 400):
-    a decaying amplitude stays far above rounding; a growing one starts at 1e-5 and stays
-    below 1e-2 (linear).
-    """
-    t_end = min(400.0, 20.0 / abs(expected))
-    kick = 1e-2 if expected < 0.0 else 1e-5 * min(1.0, math.exp(6.9 - expected * t_end))
-    res = solve_loop(with_updates(plant, f=0.0, kf=0.0), ctrl, sensor, actuator, t_end=t_end,
-                     x0=xe + kick)
-    t = np.arange(res.x.size) * plant.dt
-    y = np.abs(res.x - xe)
-    w = int(2.0 * math.pi / omega / plant.dt)
-    peaks = [i * w + int(np.argmax(y[i * w:(i + 1) * w]))
-             for i in range(int(0.4 * t_end / (w * plant.dt)), y.size // w)]
-    return float(np.polyfit(t[peaks], np.log(y[peaks]), 1)[0])
 
 
 @pytest.mark.parametrize('scenario', ['optimal', 'poor', 'automotive'])

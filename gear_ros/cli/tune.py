@@ -102,6 +102,7 @@ def check_recording(path, plant, ctrl, min_margin, chains=None):
     from gear_ros.cli.analyze import load_operating_points
     from gear_ros.core.stability import equilibrium_stability
     from gear_ros.io import bag_io
+    from gear_ros.loop.chain_stability import abscissa
     from gear_ros.loop.tuner import setting_of, TUNED
     from dataclasses import replace
     f0s = sorted({plant.f0} | {p['f0'] for p in load_operating_points(path)})
@@ -116,7 +117,6 @@ def check_recording(path, plant, ctrl, min_margin, chains=None):
         worst = -math.inf
         for f0 in f0s:
             if chains is not None:
-                from gear_ros.loop.chain_stability import abscissa
                 a = abscissa(replace(plant, f0=f0), current, *chains[:2])
                 worst = max(worst, a if math.isfinite(a) else math.inf)
                 continue

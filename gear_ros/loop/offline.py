@@ -294,6 +294,29 @@ def monte_carlo(plant, ctrl=NO_CONTROL, sensor=IDEAL_SENSOR, actuator=IDEAL_ACTU
     return _monte_carlo(P, PS, PA, PL, seeds, n, la, cap, x0, 0.0, *states, max(win_from, 0))
 
 
+def simulated_rate(plant, ctrl, sensor, actuator, xe, omega, expected):
+    """
+    Growth rate of ``|x - xe|`` of the unforced emulated loop, kicked off its equilibrium.
+
+    A line through the log of the peaks per oscillation (``omega``: its angular frequency)
+    after ``0.4 t_end`` (the faster modes the kick excites have died out by then),
+    ``t_end = 20 / |expected|`` (at most 400): a decaying amplitude stays far above rounding;
+    a growing one starts at 1e-5 and stays below 1e-2 (linear). The simulation check of the
+    chains' characteristic roots (``loop.chain_stability``).
+    """
+    from gear_ros.core import with_updates
+    t_end = min(400.0, 20.0 / abs(expected))
+    kick = 1e-2 if expected < 0.0 else 1e-5 * min(1.0, math.exp(6.9 - expected * t_end))
+    res = solve_loop(with_updates(plant, f=0.0, kf=0.0), ctrl, sensor, actuator, t_end=t_end,
+                     x0=xe + kick)
+    t = np.arange(res.x.size) * plant.dt
+    y = np.abs(res.x - xe)
+    w = int(2.0 * math.pi / omega / plant.dt)
+    peaks = [i * w + int(np.argmax(y[i * w:(i + 1) * w]))
+             for i in range(int(0.4 * t_end / (w * plant.dt)), y.size // w)]
+    return float(np.polyfit(t[peaks], np.log(y[peaks]), 1)[0])
+
+
 def mean_ci(values, level=0.95):
     """Return ``(mean, half width)`` of the Student-t confidence interval of the mean."""
     from scipy import stats
@@ -353,4 +376,4 @@ class PlantChains:
 
 
 __all__ = ['ChainSeed', 'LoopResult', 'PlantChains', 'RUNNING', 'lookahead_limit', 'mean_ci',
-           'monte_carlo', 'solve_loop', 'validate_seed']
+           'monte_carlo', 'simulated_rate', 'solve_loop', 'validate_seed']

@@ -7,7 +7,6 @@ growth rate of ``|x - xe|`` in ``loop.offline.solve_loop`` (unforced, kicked off
 equilibrium, peaks fitted after the faster modes died out), and the time of one root
 computation. ``python bench/bench_chain_stability.py``
 """
-from dataclasses import replace
 import sys
 import time
 
@@ -15,19 +14,15 @@ from gear_ros.core import load_scenario
 from gear_ros.core import stability as st
 from gear_ros.loop import presets
 from gear_ros.loop.actuator import ActuatorParams as A
-from gear_ros.loop.chain_stability import chain_stability
+from gear_ros.loop.chain_stability import chain_stability, linear_parts as only_linear
 from gear_ros.loop.offline import simulated_rate
 from gear_ros.loop.sensor import SensorParams as S
 from tables import print_table
 
 
 def linear_parts(name):
-    """Return the preset without noise, bias, quantisation, dropout, limits, hysteresis."""
-    sensor, actuator, _ = presets.preset(name)
-    return (replace(sensor, noise_rms=0.0, resolution=0.0, bias=0.0, bias_walk=0.0,
-                    dropout=0.0),
-            replace(actuator, u_max=0.0, slew_rate=0.0, bw_alpha=0.0, stroke=0.0,
-                    stiffness=0.0))
+    """Return the chain preset ``name`` with only its linear parts (the analysis's)."""
+    return only_linear(*presets.preset(name)[:2])
 
 
 CASES = [

@@ -13,7 +13,8 @@ from gear_ros.core import load_scenario
 from gear_ros.core import stability as st
 from gear_ros.loop import presets
 from gear_ros.loop.actuator import ActuatorParams
-from gear_ros.loop.chain_stability import chain_margins, chain_stability, chain_system
+from gear_ros.loop.chain_stability import (chain_margins, chain_stability, chain_system,
+                                           linear_parts as only_linear)
 from gear_ros.loop.offline import simulated_rate
 from gear_ros.loop.sensor import SensorParams
 import numpy as np
@@ -26,12 +27,8 @@ def optimal():
 
 
 def linear_parts(name):
-    """Return the preset with all that is not linear (or not deterministic) switched off."""
-    sensor, actuator, _ = presets.preset(name)
-    return (replace(sensor, noise_rms=0.0, resolution=0.0, bias=0.0, bias_walk=0.0,
-                    dropout=0.0),
-            replace(actuator, u_max=0.0, slew_rate=0.0, bw_alpha=0.0, stroke=0.0,
-                    stiffness=0.0))
+    """Return the chain preset ``name`` with only its linear parts (the analysis's)."""
+    return only_linear(*presets.preset(name)[:2])
 
 
 @pytest.mark.parametrize('scenario', ['optimal', 'poor', 'automotive'])

@@ -208,6 +208,19 @@ def _setting(ctrl, name, value):
     return replace(ctrl, **{name: value})
 
 
+def linear_parts(sensor, actuator):
+    """
+    Return ``(sensor, actuator)`` with what the analysis leaves out switched off.
+
+    Noise, bias, quantisation, dropout, saturation, slew-rate and stroke limits and the
+    Bouc-Wen hysteresis (see the module doc): what is left is exactly the augmented system.
+    """
+    return (replace(sensor, noise_rms=0.0, resolution=0.0, bias=0.0, bias_walk=0.0,
+                    dropout=0.0),
+            replace(actuator, u_max=0.0, slew_rate=0.0, bw_alpha=0.0, stroke=0.0,
+                    stiffness=0.0))
+
+
 def abscissa(plant, ctrl, sensor, actuator, tol=1e-9):
     """Return the spectral abscissa with the chains (NaN when there is no equilibrium)."""
     try:
